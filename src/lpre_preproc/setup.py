@@ -1,0 +1,33 @@
+"""Build script of lpre_preproc: an ament_python package that also installs with pip."""
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+from setuptools import find_packages, setup
+
+PACKAGE = "lpre_preproc"
+HERE = Path(__file__).resolve().parent
+MANIFEST = ET.parse(HERE / "package.xml").getroot()
+VERSION = MANIFEST.findtext("version").strip()
+
+setup(
+    name=PACKAGE,
+    version=VERSION,
+    description=" ".join(MANIFEST.findtext("description").split()),
+    packages=find_packages(include=[PACKAGE, PACKAGE + ".*"]),
+    package_data={PACKAGE: ["py.typed"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+    ],
+    python_requires=">=3.11",
+    # rclpy and the message packages are ROS wheels (ros-jazzy-*), pinned in
+    # requirements.lock; only plain PyPI dependencies are listed here.
+    install_requires=["numpy", "scipy", "casadi"],
+    zip_safe=False,
+    entry_points={
+        "console_scripts": [
+            "preproc_node = lpre_preproc.preproc_node:main",
+        ],
+    },
+)
