@@ -1,0 +1,24 @@
+"""Exceptions of the LPRE bench libraries.
+
+Each class subclasses the builtin a caller would catch anyway, so code that
+does not know this module still handles the error sensibly.
+"""
+
+__all__ = ["MessageError", "ModelError", "SolverError"]
+
+
+class MessageError(ValueError):
+    """A topic message (or the values to pack into one) breaks the layout contract.
+
+    Raised for a wrong element count, wrong or missing labels, a non-finite
+    value or a message of the wrong type. The receiving node logs it, drops the
+    message and keeps its last good input.
+    """
+
+
+class ModelError(ValueError):
+    """Engine parameters or a model input are outside what the model accepts."""
+
+
+class SolverError(RuntimeError):
+    """A numerical solver (integrator, root finder, QP/NLP solver) did not succeed."""
