@@ -16,6 +16,13 @@ LPRE_REQUIRED_PY="3.11"
 
 _lpre_say() { echo "bootstrap: $*" >&2; }
 
+# pip, minus the warnings this machine's pip configuration prints for every
+# package that its extra local indexes do not carry.
+_lpre_pip() {
+    "$LPRE_PYTHON" -m pip "$@" --quiet --progress-bar off \
+        2> >(grep -v "^WARNING: Location 'file:.*' is ignored: it is neither a file nor a directory" >&2)
+}
+
 # Hash of everything that decides what the venv must contain.
 _lpre_fingerprint() {
     local files=("$LPRE_ROOT/requirements.lock") pkg
@@ -47,7 +54,7 @@ _lpre_base_python() {
 }
 
 _lpre_install() {
-    local wanted="$1" base pkg editable=()
+    local wanted="$1" started="$SECONDS" base pkg editable=()
     if ! _lpre_venv_python_ok; then
         if [ -e "$LPRE_VENV" ]; then
             _lpre_say "$LPRE_VENV has no working Python $LPRE_REQUIRED_PY; recreating it"
@@ -58,19 +65,18 @@ _lpre_install() {
         "$base" -m venv "$LPRE_VENV" || return 1
     fi
     rm -f "$LPRE_VENV/.lpre-stamp"
-    _lpre_say "installing requirements.lock into .venv (about a minute on a fresh venv)"
-    (cd "$LPRE_ROOT" && "$LPRE_PYTHON" -m pip install --quiet --progress-bar off \
-        -r requirements.lock) || return 1
+    _lpre_say "installing requirements.lock into .venv (1-2 minutes on a fresh venv)"
+    (cd "$LPRE_ROOT" && _lpre_pip install -r requirements.lock) || return 1
     for pkg in "${LPRE_PACKAGES[@]}"; do
         editable+=(-e "src/$pkg")
     done
     _lpre_say "installing ${LPRE_PACKAGES[*]} (editable)"
     # --no-deps: requirements.lock already holds every dependency, pinned;
     # --no-build-isolation: build with the pinned setuptools, offline.
-    (cd "$LPRE_ROOT" && "$LPRE_PYTHON" -m pip install --quiet --progress-bar off \
-        --no-deps --no-build-isolation "${editable[@]}") || return 1
+    (cd "$LPRE_ROOT" && _lpre_pip install --no-deps --no-build-isolation "${editable[@]}") \
+        || return 1
     echo "$wanted" > "$LPRE_VENV/.lpre-stamp"
-    _lpre_say "ready: $LPRE_VENV"
+    _lpre_say "ready: $LPRE_VENV ($((SECONDS - started)) s)"
 }
 
 _lpre_stamp_matches() {
