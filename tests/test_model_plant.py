@@ -125,7 +125,8 @@ def test_conversion_round_trip_and_bounds():
     with pytest.raises(ModelError, match="outside"):
         angles_from_sections(section_max() * 1.1)
     clamped = angles_from_sections(np.r_[-0.2, section_max()[1:] * 2.0], clamp=True)
-    assert clamped[0] == 0.0 and np.allclose(clamped[1:], [s.alpha_max_rad for s in VALVE_SPECS[1:]])
+    full = [s.alpha_max_rad for s in VALVE_SPECS[1:]]
+    assert clamped[0] == 0.0 and np.allclose(clamped[1:], full)
 
 
 def test_servo_step_response_is_second_order_and_rate_limited():
@@ -171,6 +172,6 @@ def test_mixture_ratio_rows_agree_with_quotients(nominal_run):
     for _ in range(200):
         x = rng.uniform(0.5, 1.5, 12)
         rep = evaluate_limits(x, np.ones(5), plant.scaling)
-        mr_ok = all(v == 0.0 for n, v in zip(rep.names, rep.violation)
+        mr_ok = all(v == 0.0 for n, v in zip(rep.names, rep.violation, strict=True)
                     if n.startswith("MR"))
         assert mr_ok == bool(np.all(g @ x <= h + 1e-12)), names
