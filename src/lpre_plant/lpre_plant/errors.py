@@ -22,3 +22,14 @@ class ModelError(ValueError):
 
 class SolverError(RuntimeError):
     """A numerical solver (integrator, root finder, QP/NLP solver) did not succeed."""
+
+
+class KpiError(ValueError):
+    """A trajectory, setpoint or window handed to the KPI computation is unusable.
+
+    Raised for mismatching shapes, a time vector that does not strictly
+    increase, non-finite samples, or a window that holds no sample.
+    """
+
+
+__all__ += ["KpiError"]
