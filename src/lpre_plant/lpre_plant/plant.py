@@ -56,6 +56,9 @@ PLANT_STATE_NAMES = (
     "mdot_LTH", "mdot_VGC", "p_LTH", "e_LTH", "p_VGC", "e_VGC",
 )
 N_PLANT = len(PLANT_STATE_NAMES)
+# Vacuum thrust coefficient [-]: the data sheet's 1140 kN at 110 bar over A_t
+# 0.054 m2 [est]; only used for the monitoring output.
+_THRUST_COEFFICIENT_VAC = 1.92
 # Where each f_c state sits in the plant state (the "measured" state).
 _TO_FC = tuple(PLANT_STATE_NAMES.index(n) for n in STATE_NAMES)
 
@@ -412,6 +415,29 @@ class Plant:
         """The 12 f_c-ordered states, non-dimensional (what the controller measures)."""
         x = self.state if state is None else np.asarray(state, dtype=float)
         return x[..., list(_TO_FC)] / self.scaling.x_nominal
+
+    def outputs(self, state=None) -> np.ndarray:
+        """Dimensional monitoring values, in interfaces.OUTPUT_NAMES order.
+
+        p_CC, p_GG [bar]; MR_CC, MR_GG, MR_PI; speeds [rpm]; vacuum thrust [kN]
+        estimated as C_F p_CC A_t with C_F = 1.92 (the data-sheet 1140 kN at
+        110 bar over A_t 0.054 m2); total, LOX and LH2 flows [kg/s]; GG gas
+        temperature [K] from its R T and composition.
+        """
+        x = self.state if state is None else np.asarray(state, dtype=float)
+        m_vch, m_vco, m_vgh, m_vgo = x[6], x[7], x[8], x[9]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mr_cc = m_vco / m_vch
+            mr_gg = m_vgo / m_vgh
+            mr_pi = (m_vco + m_vgo) / (m_vch + m_vgh)
+            y = float(np.clip(x[15], 1e-9, 1 - 1e-9))
+            t_gg = x[14] / float(thermo.gg_gas_constant(y / (1.0 - y)))
+        mr = [v if np.isfinite(v) else 0.0 for v in (mr_cc, mr_gg, mr_pi)]
+        return np.array([
+            x[10] / 1e5, x[13] / 1e5, *mr, x[0] / (2 * math.pi) * 60, x[1] / (2 * math.pi) * 60,
+            _THRUST_COEFFICIENT_VAC * x[10] * self.engine.cal.throat_area_m2 / 1e3,
+            m_vch + m_vco + m_vgh + m_vgo, m_vco + m_vgo, m_vch + m_vgh, t_gg,
+        ])
 
     def derivative(self, alpha, state=None, t=None) -> np.ndarray:
         x = self.state if state is None else state

@@ -1,0 +1,159 @@
+#!/usr/bin/env python3
+"""Start the whole SIL graph, each node its own process, run it, stop it, report.
+
+Called by scripts/run_sil.sh (which sets up the venv); usable on its own:
+
+    scripts/sil.py --controller mpc --point nominal --out runs/demo
+
+Every process runs on one ROS_DOMAIN_ID (the environment's, else a free one
+reserved for the run) with localhost-only discovery. The plant waits until
+the graph is ready, runs the continuous phase 1.5 s to 3 s; then every other
+process is stopped by its PID (SIGINT, then SIGTERM, then SIGKILL), the
+recorder finalises DIR/run.mcap and scripts/report.py writes DIR/kpis.json
+and the plots. Logs of every node go to DIR/logs/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+POINTS = {
+    "nominal": (1.0, 5.25, 6.0, 1.0),
+    "minimum": (0.7, 5.25, 6.0, 1.0),
+    "maximum": (1.2, 5.25, 6.0, 1.0),
+}
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--controller", choices=("mpc", "pid", "lqr", "ol"), default="mpc")
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--point", choices=sorted(POINTS), default=None)
+    g.add_argument("--setpoint", type=float, nargs=4, metavar=("P_CC", "MR_PI", "MR_CC", "MR_GG"))
+    ap.add_argument("--seed", type=int, default=-1, help="dispersion seed (negative: nominal)")
+    ap.add_argument("--realtime", action="store_true", help="wall-clock paced, latest inputs")
+    ap.add_argument("--out", type=Path, required=True, help="output folder")
+    ap.add_argument("--no-record", action="store_true", help="run without the recorder")
+    ap.add_argument("--no-report", action="store_true", help="skip scripts/report.py")
+    ap.add_argument("--timeout", type=float, default=120.0, help="wall-time limit of the run [s]")
+    return ap.parse_args(argv)
+
+
+@contextlib.contextmanager
+def domain(env_value: str | None):
+    """The run's ROS domain: the environment's, else one reserved while the run lasts."""
+    if env_value:
+        yield int(env_value)
+        return
+    from domain_coordinator import domain_id
+
+    with domain_id() as d:
+        yield int(d)
+
+
+class Graph:
+    """The node processes of one run, started and stopped by PID."""
+
+    def __init__(self, env: dict[str, str], logs: Path) -> None:
+        self.env, self.logs = env, logs
+        self.procs: dict[str, subprocess.Popen] = {}
+        logs.mkdir(parents=True, exist_ok=True)
+
+    def start(self, name: str, module_or_script: list[str], params: dict[str, object]) -> None:
+        ros = ["--ros-args"]
+        for k, v in params.items():
+            ros += ["-p", f"{k}:={json.dumps(v) if isinstance(v, list | tuple) else v}"]
+        cmd = [sys.executable, *module_or_script, *ros]
+        log = open(self.logs / f"{name}.log", "w")  # noqa: SIM115 - closed by the process end
+        self.procs[name] = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                                            cwd=ROOT, start_new_session=True)
+
+    def stop(self, name: str, grace_s: float = 5.0) -> int | None:
+        p = self.procs[name]
+        for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+            if p.poll() is not None:
+                break
+            os.kill(p.pid, sig)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                p.wait(wait)
+        return p.poll()
+
+    def stop_all(self) -> None:
+        for name in reversed(list(self.procs)):
+            self.stop(name)
+
+    def first_failure(self) -> tuple[str, int] | None:
+        for name, p in self.procs.items():
+            rc = p.poll()
+            if rc is not None and rc != 0:
+                return name, rc
+        return None
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    setpoint = tuple(args.setpoint) if args.setpoint else POINTS[args.point or "nominal"]
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    mode = "realtime" if args.realtime else "lockstep"
+    bag = out / "run.mcap"
+    if bag.exists():
+        bag.unlink()
+    with domain(os.environ.get("ROS_DOMAIN_ID")) as dom:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(dom), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                   RMW_IMPLEMENTATION="rmw_fastrtps_cpp", PYTHONUNBUFFERED="1")
+        env.pop("ROS_LOCALHOST_ONLY", None)
+        print(f"sil: controller {args.controller}, setpoint {setpoint}, seed {args.seed}, "
+              f"{mode}, ROS_DOMAIN_ID {dom}, output {out}/", flush=True)
+        graph = Graph(env, out / "logs")
+        run = {"seed": args.seed, "mode": mode}
+        t0 = time.monotonic()
+        try:
+            if not args.no_record:
+                graph.start("recorder", ["scripts/record.py"], {"output": str(bag)})
+            graph.start("preproc", ["-m", "lpre_preproc.preproc_node"],
+                        {"setpoint": list(setpoint)})
+            graph.start("controller", ["-m", "lpre_controller.controller_node"],
+                        {**run, "controller": args.controller})
+            graph.start("conversion", ["-m", "lpre_plant.conversion_node"], {})
+            graph.start("actuator", ["-m", "lpre_plant.actuator_node"], run)
+            graph.start("plant", ["-m", "lpre_plant.plant_node"],
+                        {**run, "ready_state_subscribers": 2 if args.no_record else 3})
+            plant = graph.procs["plant"]
+            while plant.poll() is None:
+                bad = graph.first_failure()
+                if bad or time.monotonic() - t0 > args.timeout:
+                    why = f"{bad[0]} exited with code {bad[1]}" if bad else "time limit reached"
+                    print(f"sil: {why}; stopping the graph (logs in {out}/logs/)", flush=True)
+                    break
+                time.sleep(0.05)
+            wall = time.monotonic() - t0
+        finally:
+            graph.stop_all()
+    rc = graph.procs["plant"].returncode
+    print(f"sil: plant exit code {rc}, {wall:.1f} s wall from launch to the end of the run",
+          flush=True)
+    if rc != 0:
+        print(f"sil: the run failed; see {out}/logs/plant.log", file=sys.stderr)
+        return 1
+    if not args.no_record and not args.no_report:
+        rep = subprocess.run([sys.executable, "scripts/report.py", str(bag), "--out", str(out)],
+                             cwd=ROOT)
+        if rep.returncode != 0:
+            print("sil: report failed", file=sys.stderr)
+            return 1
+    print(f"sil: recording {bag}; KPIs {out / 'kpis.json'}; plots {out}/*.png", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

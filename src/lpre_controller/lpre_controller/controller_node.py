@@ -1,0 +1,176 @@
+"""Controller node: MPC, PID, LQR or open loop (parameter `controller`) at 10 ms.
+
+Subscribes /lpre/reference (latched) and, once it holds a reference,
+/lpre/state; publishes /lpre/valve_sections_cmd and /lpre/controller_status
+stamped with the state's time.
+
+* lockstep (default): it answers every /lpre/state stamped at a control tick.
+* realtime: a 10 ms timer on simulation time steps with the latest state; a
+  step slower than the period, or a state older than two periods, counts as
+  a deadline miss (the last command is held for a stale state).
+
+A new reference re-linearises the controller (reset keeps the last command
+as u_prev, so the rate limits hold across the switch). On a solver failure
+the controller holds its last command and says so in the status.
+Tuning: parameters `<controller>.<field>` (e.g. `mpc.q_diag`), loadable
+from --params-file YAML (src/lpre_controller/config/).
+
+Run: python -m lpre_controller.controller_node --ros-args -p controller:=mpc
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import sys
+import time
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from lpre_plant import interfaces as itf
+from lpre_plant.node_support import (
+    ClockWatchdog,
+    VectorInput,
+    declare_run_config,
+    publish_vector,
+    use_sim_time,
+    vector_publisher,
+)
+from lpre_plant.scenario import initial_command_sections
+
+from .errors import ControllerError
+from .registry import build_controller, default_settings
+
+__all__ = ["ControllerNode", "main"]
+
+
+def _param_value(v):
+    """A settings field as a ROS parameter value (tuples -> lists, enums -> str)."""
+    if isinstance(v, enum.Enum):
+        return str(v.value)
+    if isinstance(v, tuple | list | np.ndarray):
+        return [float(e) for e in v]
+    return v
+
+
+class ControllerNode(Node):
+    """Thin shell around a controller core of lpre_controller."""
+
+    def __init__(self) -> None:
+        super().__init__("lpre_controller")
+        use_sim_time(self)
+        self.config = declare_run_config(self)
+        self.kind = str(self.declare_parameter("controller", "mpc").value)
+        self.mode = str(self.declare_parameter("mode", "lockstep").value)
+        self.watchdog = ClockWatchdog(
+            self, float(self.declare_parameter("clock_timeout_s", 1.0).value))
+        defaults = default_settings(self.kind)
+        values = {}
+        for f in dataclasses.fields(defaults):
+            default = getattr(defaults, f.name)
+            if default is None:  # optional fields keep their library default
+                continue
+            values[f.name] = self.declare_parameter(
+                f"{self.kind}.{f.name}", _param_value(default)).value
+        self.controller = build_controller(self.kind, values)
+        self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.u_prev = initial_command_sections(self.config)
+        self.pub_cmd = vector_publisher(self, itf.TOPIC_SECTIONS_CMD)
+        self.pub_status = vector_publisher(self, itf.TOPIC_CONTROLLER_STATUS)
+        self.reference_in = VectorInput(self, itf.TOPIC_REFERENCE, self.on_reference)
+        self.state_in: VectorInput | None = None
+        self.deadline_misses = 0
+        self.steps = 0
+        if self.mode == "realtime":
+            self.create_timer(self.config.control_period_s, self.on_timer)
+
+    def on_set_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name.startswith(f"{self.kind}.") or p.name == "controller":
+                return SetParametersResult(
+                    successful=False,
+                    reason=f"{p.name} is read at start-up; restart the node to change it")
+        return SetParametersResult(successful=True)
+
+    def on_reference(self, t: float, ref) -> None:
+        self.controller.set_reference(ref, self.u_prev)
+        self.get_logger().info(f"reference received (t = {t:.3f} s): p_CC_r {ref[2]:.4f}; "
+                               "re-linearised")
+        if self.state_in is None:  # ready: only now does the plant see us listening
+            on_state = self.on_state if self.mode == "lockstep" else None
+            self.state_in = VectorInput(self, itf.TOPIC_STATE, on_state)
+
+    def on_state(self, t: float, x) -> None:
+        if self.config.is_control_tick(self.config.tick_index(t)):
+            self.control(t, x, stale=False)
+
+    def on_timer(self) -> None:
+        if self.state_in is None or self.state_in.value is None:
+            return
+        now = self.get_clock().now().nanoseconds * 1e-9
+        stale = now - self.state_in.t > 2.0 * self.config.control_period_s
+        self.control(now, self.state_in.value, stale=stale)
+
+    def control(self, t: float, x, stale: bool) -> None:
+        t0 = time.perf_counter()
+        miss = 0
+        if stale:
+            u, status_vals = self.u_prev, (0.0, float(itf.ControllerStatusCode.FAILED),
+                                           np.nan, np.nan, 0.0, 0.0)
+            self.get_logger().warning(f"t = {t:.3f} s: state is stale; holding the last command")
+            miss = 1
+        else:
+            try:
+                u, st = self.controller.step(x, t)
+            except ControllerError as err:
+                self.get_logger().error(f"t = {t:.3f} s: controller failed ({err}); holding")
+                u, st = self.u_prev, None
+            if st is None:
+                status_vals = (0.0, float(itf.ControllerStatusCode.FAILED), np.nan, np.nan, 0.0,
+                               0.0)
+            else:
+                code = int(st.status)
+                if code != 0:
+                    self.get_logger().warning(f"t = {t:.3f} s: {st.status_text}")
+                status_vals = (st.solve_time_ms, float(code), st.cost, st.max_violation,
+                               st.slack, float(st.iterations))
+        elapsed = time.perf_counter() - t0
+        if self.mode == "realtime" and elapsed > self.config.control_period_s:
+            miss = 1
+        self.deadline_misses += miss
+        self.u_prev = np.asarray(u, dtype=float)
+        self.steps += 1
+        publish_vector(self.pub_cmd, t, self.u_prev, itf.TOPIC_SECTIONS_CMD)
+        vals = np.nan_to_num(np.array([*status_vals, float(self.deadline_misses)]), nan=-1.0)
+        publish_vector(self.pub_status, t, vals, itf.TOPIC_CONTROLLER_STATUS)
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ControllerNode()
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        while rclpy.ok() and not node.watchdog.stalled():
+            ex.spin_once(timeout_sec=0.1)
+        if node.watchdog.stalled():
+            node.get_logger().info(
+                f"/clock stopped at t = {node.watchdog.sim_time:.3f} s (plant gone); "
+                f"stopping after {node.steps} steps, {node.deadline_misses} deadline miss(es)")
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    sys.exit(0)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,69 @@
+"""Conversion node: valve sections to angle commands (the inverse characteristics).
+
+/lpre/valve_sections_cmd in, /lpre/valve_angles_cmd out with the same stamp.
+Sections outside [0, u_max] are saturated, logged and counted.
+
+Run: python -m lpre_plant.conversion_node
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from . import interfaces as itf
+from .node_support import ClockWatchdog, VectorInput, publish_vector, vector_publisher
+from .valves import angles_from_sections, section_max
+
+__all__ = ["ConversionNode", "main"]
+
+
+class ConversionNode(Node):
+    """Section-to-angle conversion block."""
+
+    def __init__(self) -> None:
+        super().__init__("lpre_conversion")
+        self.watchdog = ClockWatchdog(
+            self, float(self.declare_parameter("clock_timeout_s", 1.0).value))
+        self.pub = vector_publisher(self, itf.TOPIC_ANGLES_CMD)
+        self.saturated = 0
+        self.sections_in = VectorInput(self, itf.TOPIC_SECTIONS_CMD, self.on_sections)
+
+    def on_sections(self, t: float, u) -> None:
+        u_max = section_max()
+        if np.any(u < 0.0) or np.any(u > u_max):
+            self.saturated += 1
+            self.get_logger().warning(
+                f"t = {t:.3f} s: sections {np.round(u, 4)} outside 0..{np.round(u_max, 3)}; "
+                f"saturated ({self.saturated} so far)")
+        publish_vector(self.pub, t, angles_from_sections(u, clamp=True), itf.TOPIC_ANGLES_CMD)
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ConversionNode()
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        while rclpy.ok() and not node.watchdog.stalled():
+            ex.spin_once(timeout_sec=0.1)
+        if node.watchdog.stalled():
+            node.get_logger().info(f"/clock stopped at t = {node.watchdog.sim_time:.3f} s "
+                                   "(plant gone); stopping")
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    sys.exit(0)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,147 @@
+"""Plant node: the engine simulator and the owner of simulation time.
+
+At start it runs the open-loop sequence of its seed up to t_start (in
+process), waits until the graph is ready, then ticks the continuous phase:
+each tick it publishes /clock, /lpre/state and /lpre/outputs stamped t_k and
+advances to t_k+1 with the valve angles stamped t_k.
+
+* lockstep (default): it waits for those angles; a tick that does not get them
+  within input_timeout_s is an error naming the actuator and the tick.
+* realtime: paced by the wall clock at realtime_factor; it uses the latest
+  angles it has.
+
+Run: python -m lpre_plant.plant_node [--ros-args -p seed:=3 ...]
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import rclpy
+from builtin_interfaces.msg import Time
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+
+from . import interfaces as itf
+from .node_support import VectorInput, declare_run_config, publish_vector, vector_publisher
+from .scenario import plant_at_start
+
+__all__ = ["PlantNode", "main"]
+
+
+def _stamp(t: float) -> Time:
+    ns = int(round(t * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+class PlantNode(Node):
+    """The engine plant and the simulation clock."""
+
+    def __init__(self) -> None:
+        super().__init__("lpre_plant")
+        self.config = declare_run_config(self)
+        self.mode = self.declare_parameter("mode", "lockstep").value
+        if self.mode not in ("lockstep", "realtime"):
+            raise ValueError(f"parameter mode must be 'lockstep' or 'realtime', got {self.mode!r}")
+        self.input_timeout_s = float(self.declare_parameter("input_timeout_s", 30.0).value)
+        self.ready_timeout_s = float(self.declare_parameter("ready_timeout_s", 30.0).value)
+        self.state_subscribers = int(self.declare_parameter("ready_state_subscribers", 2).value)
+        self.realtime_factor = float(self.declare_parameter("realtime_factor", 1.0).value)
+        self.plant, servo = plant_at_start(self.config)
+        self.pub_clock = self.create_publisher(Clock, itf.TOPIC_CLOCK,
+                                               itf.qos_for(itf.TOPIC_CLOCK).to_rclpy())
+        self.pub_state = vector_publisher(self, itf.TOPIC_STATE)
+        self.pub_outputs = vector_publisher(self, itf.TOPIC_OUTPUTS)
+        self.angles: dict[int, object] = {}
+        self.latest_angles = servo.alpha.copy()  # realtime: held until the actuator speaks
+        self.angles_in = VectorInput(self, itf.TOPIC_ANGLES, self.on_angles)
+        self.executor_ = SingleThreadedExecutor()
+        self.executor_.add_node(self)
+
+    def on_angles(self, t: float, alpha) -> None:
+        self.angles[self.config.tick_index(t)] = alpha
+        self.latest_angles = alpha
+
+    def _spin_until(self, done, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            if time.monotonic() > deadline:
+                return False
+            self.executor_.spin_once(timeout_sec=0.01)
+        return True
+
+    def wait_until_ready(self) -> bool:
+        """Wait until the actuator and the controller listen to /lpre/state and
+        somebody publishes /lpre/valve_angles."""
+        ok = self._spin_until(
+            lambda: self.pub_state.get_subscription_count() >= self.state_subscribers
+            and self.count_publishers(itf.TOPIC_ANGLES) >= 1, self.ready_timeout_s)
+        if ok:
+            self._spin_until(lambda: False, 0.3)  # let discovery settle both ways
+        return ok
+
+    def publish_tick(self, t: float) -> None:
+        self.pub_clock.publish(Clock(clock=_stamp(t)))
+        publish_vector(self.pub_state, t, self.plant.measured_state(), itf.TOPIC_STATE)
+        publish_vector(self.pub_outputs, t, self.plant.outputs(), itf.TOPIC_OUTPUTS)
+
+    def run(self) -> int:
+        """The continuous phase; returns the process exit code."""
+        log = self.get_logger()
+        cfg = self.config
+        if not self.wait_until_ready():
+            log.error(f"graph not ready after {self.ready_timeout_s} s: "
+                      f"{self.pub_state.get_subscription_count()} subscriber(s) on "
+                      f"{itf.TOPIC_STATE} (need {self.state_subscribers}), "
+                      f"{self.count_publishers(itf.TOPIC_ANGLES)} publisher(s) on "
+                      f"{itf.TOPIC_ANGLES}")
+            return 3
+        log.info(f"ready: {self.mode} run, seed {cfg.seed}, {cfg.t_start_s} s to {cfg.t_end_s} s")
+        wall0 = time.monotonic()
+        for k in range(cfg.n_ticks + 1):
+            t = cfg.tick_time(k)
+            self.publish_tick(t)
+            if k == cfg.n_ticks:
+                break
+            if self.mode == "lockstep":
+                if not self._spin_until(lambda k=k: k in self.angles, self.input_timeout_s):
+                    log.error(f"no {itf.TOPIC_ANGLES} from the actuator for tick {k} "
+                              f"(t = {t:.3f} s) within {self.input_timeout_s} s; stopping")
+                    return 4
+                alpha = self.angles.pop(k)
+            else:
+                target = wall0 + (t + cfg.tick_s - cfg.t_start_s) / self.realtime_factor
+                self._spin_until(lambda target=target: time.monotonic() >= target,
+                                 max(0.0, target - time.monotonic()) + 0.05)
+                alpha = self.latest_angles
+            self.plant.t = t
+            self.plant.step(alpha, cfg.tick_s)
+        wall = time.monotonic() - wall0
+        log.info(f"done: {cfg.t_end_s - cfg.t_start_s:.3f} s simulated in {wall:.3f} s wall "
+                 f"(real-time factor {(cfg.t_end_s - cfg.t_start_s) / wall:.2f}); "
+                 f"{self.angles_in.rejected} malformed angle message(s) dropped")
+        self._spin_until(lambda: False, 0.2)  # let the last messages go out
+        return 0
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    code = 1
+    try:
+        node = PlantNode()
+        code = node.run()
+    except KeyboardInterrupt:
+        code = 130
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    sys.exit(code)
+
+
+if __name__ == "__main__":
+    main()
