@@ -1,0 +1,53 @@
+"""Test peer of the SIL graph: publishes a reference (latched), records what the
+graph says, and writes it as JSON when the plant's clock stops.
+
+python tests/graph_probe.py OUT.json [--reference 17 numbers] [--seconds N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+
+from lpre_plant import interfaces as itf
+from lpre_plant.node_support import ClockWatchdog, VectorInput, publish_vector, vector_publisher
+
+TOPICS = (itf.TOPIC_STATE, itf.TOPIC_SECTIONS_CMD, itf.TOPIC_ANGLES, itf.TOPIC_ANGLES_CMD,
+          itf.TOPIC_CONTROLLER_STATUS, itf.TOPIC_OUTPUTS)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("out")
+    ap.add_argument("--reference", type=float, nargs=17, default=None)
+    ap.add_argument("--seconds", type=float, default=120.0)
+    args = ap.parse_args()
+    rclpy.init()
+    node = rclpy.create_node("graph_probe")
+    got: dict[str, list] = {t: [] for t in TOPICS}
+    for topic in TOPICS:
+        VectorInput(node, topic, lambda t, v, topic=topic: got[topic].append([t, *v.tolist()]))
+    if args.reference is not None:
+        pub = vector_publisher(node, itf.TOPIC_REFERENCE)
+        publish_vector(pub, 0.0, np.array(args.reference), itf.TOPIC_REFERENCE)
+    dog = ClockWatchdog(node, 0.5)
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    print("probe ready", flush=True)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < args.seconds and not dog.stalled():
+        ex.spin_once(timeout_sec=0.05)
+    with open(args.out, "w") as f:
+        json.dump(got, f)
+    print("probe done", flush=True)
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

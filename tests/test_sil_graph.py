@@ -1,0 +1,108 @@
+"""Topic-level tests of the SIL graph: every node its own process, each test on
+its own ROS domain. The multi-process lockstep run must equal the in-process
+closed loop; nodes reject malformed input; graphs on two domains stay apart."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lpre_controller.closed_loop import run_closed_loop
+from lpre_controller.registry import build_controller
+from lpre_plant.scenario import RunConfig
+
+pytestmark = pytest.mark.ros
+
+HERE = Path(__file__).resolve().parent
+T_END = 1.62  # 120 ticks, 13 control steps: enough to cross several control ticks
+
+
+def params(**kw) -> list[str]:
+    out = ["--ros-args"]
+    for k, v in kw.items():
+        out += ["-p", f"{k}:={v}"]
+    return out
+
+
+def start_graph(start, env, tmp: Path, seed: int, controller: str = "mpc"):
+    probe_out = tmp / f"probe_{seed}.json"
+    ref = ["1.0"] * 17
+    probe = start([HERE / "graph_probe.py", probe_out, "--reference", *ref], env)
+    probe.wait_for_line(lambda s: "probe ready" in s, 30)
+    run = dict(seed=seed, t_end_s=T_END)
+    start(["-m", "lpre_controller.controller_node", *params(controller=controller, **run)], env)
+    start(["-m", "lpre_plant.conversion_node"], env)
+    start(["-m", "lpre_plant.actuator_node", *params(**run)], env)
+    # subscribers of /lpre/state: actuator, controller, probe
+    plant = start(["-m", "lpre_plant.plant_node", *params(ready_state_subscribers=3, **run)], env)
+    return plant, probe, probe_out
+
+
+def wait_exit(proc, timeout_s: float) -> int:
+    deadline = time.monotonic() + timeout_s
+    while proc.returncode is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert proc.returncode is not None, proc.transcript()
+    return proc.returncode
+
+
+@pytest.fixture(scope="module")
+def in_process_runs():
+    """The in-process closed loop for the seeds used here (same core objects)."""
+    out = {}
+    for seed in (-1, 5):
+        run = run_closed_loop(build_controller("mpc"), np.ones(12), np.ones(5),
+                              RunConfig(seed=seed, t_end_s=T_END))
+        out[seed] = run
+    return out
+
+
+def check_equal(probe_out: Path, run) -> None:
+    got = json.loads(probe_out.read_text())
+    state = np.array(got["/lpre/state"])
+    assert state.shape == (len(run.t), 13)
+    assert np.allclose(state[:, 0], run.t, atol=1e-12, rtol=0)
+    assert np.max(np.abs(state[:, 1:] - run.x)) < 1e-9
+    # the graph also answers the final state at t_end (a command no tick uses)
+    cmd = np.array(got["/lpre/valve_sections_cmd"])
+    assert len(cmd) == len(run.u_cmd) + 1
+    assert np.max(np.abs(cmd[:-1, 1:] - run.u_cmd)) < 1e-9
+    angles = np.array(got["/lpre/valve_angles"])
+    assert np.max(np.abs(angles[:-1, 1:] - run.alpha)) < 1e-9
+    # one command per 10 ms of simulation time
+    assert np.allclose(np.diff(cmd[:, 0]), 0.01, atol=1e-9)
+
+
+def test_lockstep_graph_equals_in_process_run(ros_processes, ros_env, tmp_path, in_process_runs):
+    plant, probe, probe_out = start_graph(ros_processes, ros_env, tmp_path, seed=-1)
+    assert wait_exit(plant, 120) == 0, plant.transcript()
+    assert wait_exit(probe, 10) == 0
+    check_equal(probe_out, in_process_runs[-1])
+
+
+def test_two_graphs_on_two_domains_do_not_cross_talk(ros_processes, ros_env_factory, tmp_path,
+                                                     in_process_runs):
+    runs = [start_graph(ros_processes, ros_env_factory(), tmp_path, seed=s) for s in (-1, 5)]
+    for (plant, probe, _), _seed in zip(runs, (-1, 5), strict=True):
+        assert wait_exit(plant, 180) == 0, plant.transcript()
+        assert wait_exit(probe, 10) == 0
+    for (_, _, out), seed in zip(runs, (-1, 5), strict=True):
+        check_equal(out, in_process_runs[seed])
+
+
+def test_nodes_drop_malformed_messages_and_keep_running(ros_processes, ros_env, tmp_path):
+    """Wrong size, wrong labels and NaN on the conversion's input: logged, counted,
+    nothing published for them, and a good message still goes through."""
+    conv = ros_processes(["-m", "lpre_plant.conversion_node"], ros_env)
+    sender = ros_processes([HERE / "graph_bad_input.py", tmp_path / "bad.json"], ros_env)
+    assert wait_exit(sender, 60) == 0, sender.transcript()
+    got = json.loads((tmp_path / "bad.json").read_text())
+    assert got["answers"] == 1  # only the good message was converted
+    assert conv.returncode is None  # still running
+    time.sleep(0.3)
+    errors = [s for s in conv.stderr_lines + conv.stdout_lines if "dropped a message" in s]
+    assert len(errors) == 3, conv.transcript()
