@@ -1,19 +1,11 @@
 #!/usr/bin/env bash
 # One closed-loop SIL run of the whole ROS 2 graph (DESIGN.md, "Entry points").
-# THIS VERSION DOES NOT RUN THE GRAPH: it checks its arguments, sets up .venv
-# and exits with status 2, saying what is missing. See usage() below.
+# Checks its arguments, sets up .venv, then scripts/sil.py starts every node as
+# its own process, runs the continuous phase, stops them by PID and reports.
 set -euo pipefail
 
 PROG="scripts/run_sil.sh"
-EXIT_NOT_IMPLEMENTED=2
 EXIT_USAGE=64
-NODE_MODULES=(
-    lpre_plant.plant_node
-    lpre_plant.actuator_node
-    lpre_plant.conversion_node
-    lpre_preproc.preproc_node
-    lpre_controller.controller_node
-)
 
 usage() {
     cat <<EOF
@@ -25,8 +17,10 @@ One closed-loop software-in-the-loop run of the engine start-up: plant,
 actuator, conversion, preprocessor and controller as separate ROS 2
 processes, recorded to DIR/run.mcap, with DIR/kpis.json and PNG plots.
 
-NOT IMPLEMENTED YET: this version checks the arguments, sets up .venv and
-exits with status $EXIT_NOT_IMPLEMENTED without starting anything.
+Writes: DIR/run.mcap (every topic, rosbag2 MCAP layout), DIR/kpis.json
+(settling time, overshoot, constraint verification time, static errors),
+DIR/*.png (p_CC, mixture ratios, speeds, sections) and DIR/logs/ (one log
+per node). The KPI table is printed at the end.
 
 options:
   --controller C        mpc (default), pid, lqr or ol (open loop)
@@ -34,16 +28,17 @@ options:
   --setpoint P_CC MR_PI MR_CC MR_GG
                         explicit setpoint instead of --point (p_CC
                         non-dimensional, mixture ratios); positive numbers
-  --seed N              random seed, integer 0..4294967295 (default 0)
+  --seed N              dispersion seed, integer 0..4294967295 (default: the
+                        nominal engine and sequence, no dispersion)
   --realtime            pace the plant by the wall clock (default: lockstep)
   --out DIR             output directory (default: runs/sil-CONTROLLER-POINT-UTCTIME)
   -h, --help            show this help and exit
 
 Options taking one value also accept --option=value.
-ROS_DOMAIN_ID is used when set (0..232); otherwise a free one is to be picked.
+ROS_DOMAIN_ID is used when set (0..232); otherwise a free one is reserved.
 
-exit status: 0 run completed, $EXIT_NOT_IMPLEMENTED SIL graph not implemented yet,
-             $EXIT_USAGE bad arguments, other non-zero: set-up or run failure
+exit status: 0 run completed, $EXIT_USAGE bad arguments, other non-zero: set-up
+             or run failure (the message says which node and where its log is)
 EOF
 }
 
@@ -61,7 +56,7 @@ is_positive_number() {
 controller="mpc"
 point=""
 setpoint=()
-seed="0"
+seed="-1"
 realtime=0
 out=""
 
@@ -142,30 +137,15 @@ if [ -e "$out" ] && [ ! -d "$out" ]; then
     die_usage "--out '$out' exists and is not a directory"
 fi
 
+mode_args=()
+[ "$realtime" -eq 0 ] || mode_args=(--realtime)
 if [ "${#setpoint[@]}" -gt 0 ]; then
-    target="setpoint=${setpoint[*]}"
+    target_args=(--setpoint "${setpoint[@]}")
 else
-    target="point=$point"
+    target_args=(--point "$point")
 fi
-mode="lockstep"
-[ "$realtime" -eq 0 ] || mode="realtime"
 
 source "$(dirname "${BASH_SOURCE[0]}")/bootstrap_venv.sh"
 
-echo "$PROG: controller=$controller $target seed=$seed mode=$mode out=$out" >&2
-
-missing="$("$LPRE_PYTHON" - "${NODE_MODULES[@]}" <<'PY'
-import importlib.util
-import sys
-
-print(" ".join(m for m in sys.argv[1:] if importlib.util.find_spec(m) is None))
-PY
-)"
-if [ -n "$missing" ]; then
-    echo "$PROG: the SIL graph is not implemented yet: missing node modules: $missing." >&2
-else
-    echo "$PROG: the SIL graph is not implemented yet: the node modules exist, but this" \
-        "version of run_sil.sh does not start them." >&2
-fi
-echo "$PROG: nothing was run and nothing was written to $out (exit $EXIT_NOT_IMPLEMENTED)." >&2
-exit "$EXIT_NOT_IMPLEMENTED"
+exec "$LPRE_PYTHON" "$LPRE_ROOT/scripts/sil.py" --controller "$controller" "${target_args[@]}" \
+    --seed "$seed" "${mode_args[@]}" --out "$out"

@@ -6,7 +6,6 @@ import subprocess
 
 import pytest
 
-NOT_IMPLEMENTED = 2
 USAGE = 64
 
 
@@ -26,7 +25,8 @@ def test_run_sil_help_lists_the_design_options(repo_root):
     assert result.returncode == 0
     for option in ("--controller", "--point", "--setpoint", "--seed", "--realtime", "--out"):
         assert option in result.stdout
-    assert "NOT IMPLEMENTED YET" in result.stdout
+    for output in ("run.mcap", "kpis.json", ".png"):
+        assert output in result.stdout
 
 
 BAD_ARGUMENTS = [
@@ -53,25 +53,6 @@ def test_run_sil_rejects_bad_arguments(repo_root, args, message):
     assert result.returncode == USAGE
     assert message in result.stderr
     assert "bootstrap" not in result.stderr  # refused before any set-up
-
-
-@pytest.mark.parametrize(
-    "args",
-    [
-        "",
-        "--controller=pid --setpoint 0.7 5.25 6 1e0",
-        "--controller ol --point maximum --seed 7 --realtime",
-    ],
-    ids=["defaults", "setpoint", "all-options"],
-)
-def test_run_sil_says_the_graph_is_not_implemented(repo_root, tmp_path, args):
-    out = tmp_path / "run"
-    result = run_script(repo_root, "run_sil.sh", *args.split(), "--out", str(out))
-
-    assert result.returncode == NOT_IMPLEMENTED, result.stderr
-    assert "the SIL graph is not implemented yet" in result.stderr
-    assert "bootstrap: reusing .venv" in result.stderr
-    assert not out.exists()
 
 
 def test_test_sh_fails_when_no_test_is_collected(repo_root):
