@@ -5,7 +5,8 @@ Reads /lpre/state (x), /lpre/valve_sections_cmd or else /lpre/valve_angles
 (u; angles are turned into sections) and /lpre/reference (its last message
 gives p_CC_r = x_r[2] and the reference mixture ratios of the x_r flows; a
 recording without it falls back to /lpre/setpoint), computes the KPIs of
-lpre_plant.kpis, writes DIR/kpis.json and four PNG plots (p_cc, mixture_ratios,
+lpre_plant.kpis (the sectional velocity limits included unless --no-rates),
+writes DIR/kpis.json and four PNG plots (p_cc, mixture_ratios,
 speeds, sections) and prints the KPI table. Exit status 0, or 2 for a missing
 file, a missing topic or unusable data.
 
@@ -118,14 +119,16 @@ def report_from_arrays(
     *,
     limits: OperationalLimits | None = None,
     window: KpiWindow | None = None,
-    check_rates: bool = False,
+    check_rates: bool = True,
     out_dir: pathlib.Path | None = None,
 ) -> Report:
     """KPIs of a run whose state and sections come on different time bases.
 
-    u is held (zero-order) onto the state times; state samples before the
-    first section sample are dropped. With check_rates the sectional
-    velocities of u (backward differences on u's own samples) are checked
+    u is held (zero-order) onto the state times (of section samples sharing a
+    time stamp the last counts); state samples before the first section
+    sample are dropped. With check_rates (the default: the seed paper counts
+    the valves' velocities among its hard constraints, Sec. 1) the sectional
+    velocities of u, backward differences on u's own samples, are checked
     against their limits too. With out_dir, writes kpis.json and the plots.
     """
     t_u = np.asarray(run.t_u_s, dtype=float)
@@ -137,8 +140,10 @@ def report_from_arrays(
                        f"{t_u.shape}")
     if t_x.ndim != 1 or x.shape != (len(t_x), 12):
         raise KpiError(f"states must be (N, 12) with N times, got {x.shape} and {t_x.shape}")
-    if np.any(np.diff(t_u) <= 0.0):
-        raise KpiError("section times must strictly increase")
+    if np.any(np.diff(t_u) < 0.0):
+        raise KpiError("section times must not decrease")
+    last = np.append(np.diff(t_u) > 0.0, True)  # the last of each run of equal stamps
+    t_u, u_src = t_u[last], u_src[last]
     keep = t_x >= t_u[0]
     if keep.sum() < 2:
         raise KpiError(f"fewer than 2 state samples at or after the first section sample "
@@ -368,8 +373,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="start of the analysed window [s]")
     ap.add_argument("--final-window", type=float, default=KpiWindow().final_window_s,
                     help="length of the static-error window [s]")
-    ap.add_argument("--check-rates", action="store_true",
-                    help="also check the sectional velocity limits")
+    ap.add_argument("--no-rates", dest="check_rates", action="store_false",
+                    help="leave the sectional velocity limits out of the constraint check")
     ap.add_argument("--allow-truncated", action="store_true",
                     help="read a recording whose writer was killed (no MCAP footer)")
     args = ap.parse_args(argv)

@@ -360,7 +360,8 @@ def recorded_run(report, u_max_until: float = 1.9):
 
 
 def test_report_holds_commands_onto_the_state_times(report, scaling):
-    r = report.report_from_arrays(recorded_run(report), scaling)
+    # rates off: the 1.6 -> 1.0 step at 1.9 s would also break the A_VGC rate limit
+    r = report.report_from_arrays(recorded_run(report), scaling, check_rates=False)
     assert r.t_s[0] == pytest.approx(1.5)  # states before the first command are dropped
     assert r.u.shape == (len(r.t_s), 5)
     i = int(np.searchsorted(r.t_s, 1.895))
@@ -371,7 +372,8 @@ def test_report_holds_commands_onto_the_state_times(report, scaling):
 
 
 def test_report_writes_kpis_json_and_the_plots(report, scaling, tmp_path):
-    r = report.report_from_arrays(recorded_run(report), scaling, out_dir=tmp_path / "run")
+    r = report.report_from_arrays(recorded_run(report), scaling, out_dir=tmp_path / "run",
+                                  check_rates=False)
     names = sorted(p.name for p in r.files)
     assert names == sorted(["kpis.json"] + [f"{n}.png" for n in report.PLOT_NAMES])
     doc = json.loads((tmp_path / "run" / "kpis.json").read_text())
@@ -383,13 +385,13 @@ def test_report_writes_kpis_json_and_the_plots(report, scaling, tmp_path):
             assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", path.name
 
 
-def test_report_checks_command_rates_on_request(report, scaling):
+def test_report_checks_command_rates_unless_told_not_to(report, scaling):
     # A_VGC commanded 1.0 -> 1.3 (inside its bound) in one 10 ms step at 2 s: 30 /s,
     # ten times its 3.014 /s sectional velocity limit
     step = recorded_run(report, u_max_until=0.0)
     step.u[step.t_u_s >= 2.0, 4] = 1.3
-    plain = report.report_from_arrays(step, scaling)
-    rated = report.report_from_arrays(step, scaling, check_rates=True)
+    plain = report.report_from_arrays(step, scaling, check_rates=False)
+    rated = report.report_from_arrays(step, scaling)
     assert plain.kpis.constraints_always_held
     assert rated.kpis.worst_violation["rate_VGC"] == pytest.approx(30.0 - 3.01406584, rel=1e-6)
     assert rated.kpis.time_violated_s["rate_VGC"] == pytest.approx(0.01, abs=1e-9)
@@ -403,6 +405,8 @@ def test_report_checks_command_rates_on_request(report, scaling):
         pytest.param({"t_x_s": np.linspace(0.0, 1.0, 1601)}, "fewer than 2 state samples",
                      id="states-before-commands"),
         pytest.param({"x": np.ones((1601, 11))}, r"states must be \(N, 12\)", id="x-11-columns"),
+        pytest.param({"t_u_s": np.linspace(3.0, 1.5, 151)}, "must not decrease",
+                     id="commands-backwards"),
     ],
 )
 def test_report_rejects_bad_arrays(report, scaling, change, match):
@@ -498,3 +502,13 @@ def test_kpi_table_says_what_is_undefined(report, scaling):
 def test_report_cli_missing_recording_exits_2(report, tmp_path, capsys):
     assert report.main([str(tmp_path / "absent.mcap")]) == 2
     assert "no such recording" in capsys.readouterr().err
+
+
+def test_report_keeps_the_last_of_commands_sharing_a_stamp(report, scaling):
+    # a command re-sent for the same tick supersedes the first, and gives no rate
+    run_ = recorded_run(report, u_max_until=0.0)
+    t_u = np.insert(run_.t_u_s, 50, run_.t_u_s[50])
+    u = np.insert(run_.u, 50, 1.4, axis=0)  # first copy at 2.0 s: 1.4, second: 1.0
+    r = report.report_from_arrays(dataclasses.replace(run_, t_u_s=t_u, u=u), scaling)
+    assert r.kpis.constraints_always_held
+    np.testing.assert_allclose(r.u, 1.0)
