@@ -1,0 +1,179 @@
+"""The robust quasi-infinite-horizon linear MPC with integral action (seed paper Sec. 3.2).
+
+    mpc = build_mpc(build_fs(), MPCSettings())
+    mpc.reset(x_r, u_r, u_prev)
+    u, status = mpc.step(x, t)        # every dt_s = 10 ms
+
+At `reset` the model is linearised at the reference and discretised (ZOH),
+the terminal ingredients (K, P, alpha_P) and the disturbance scenarios are
+computed and the condensed QP is set up. At each `step` the measured
+deviation x - x_r and the carried integral state z_0 enter the problem, the
+configured solver path (`SolverPath`, a registry, not an if-chain) solves it,
+the first move u_1 is returned as u_r + du_1, and the measured tracking error
+is integrated: z_0 <- z_0 + dt K_I x_z. The DAQP path falls back to the
+IPOPT path when DAQP fails or its cutting planes do not meet the terminal
+ellipsoids within `max_cuts` rounds; a failure of the IPOPT path holds the
+previous command and says so in the status.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from .constraints import input_limits, measured_violation, state_rows
+from .errors import ControllerError
+from .interface import ControllerStatus, StatusCode, split_reference
+from .linear import check_vector, linearise
+from .mpc_fast import FastSolver
+from .mpc_problem import XZ_INDEX, MPCProblem, build_problem
+from .mpc_reference import ReferenceSolver
+from .settings import N_U, N_X, N_Z, MPCSettings, SolverPath
+from .solution import MPCSolution
+
+__all__ = ["MPCController", "build_mpc"]
+
+
+class MPCController:
+    """Robust linear MPC on the linearisation of `model` (an NLSS, e.g. f_s)."""
+
+    def __init__(self, model: Any, settings: MPCSettings | None = None,
+                 limits: Any | None = None) -> None:
+        from lpre_plant.limits import nominal_limits
+
+        self.model = model
+        self.settings = MPCSettings() if settings is None else settings
+        if not isinstance(self.settings, MPCSettings):
+            raise ControllerError(f"settings: expected MPCSettings, got "
+                                  f"{type(self.settings).__name__}")
+        self.limits = nominal_limits() if limits is None else limits
+        self.rows = state_rows(self.limits, model.scaling)
+        self.inputs = input_limits(self.limits)
+        self._reference: ReferenceSolver | None = None
+        self._fast: FastSolver | None = None
+        self.problem: MPCProblem | None = None
+        self._z = np.zeros(N_Z)
+        self._u_prev = np.ones(N_U)
+        self.last_solution: MPCSolution | None = None
+        self._paths: dict[SolverPath, Callable[[np.ndarray, np.ndarray, np.ndarray],
+                                               MPCSolution]] = {
+            SolverPath.DAQP: self._solve_fast,
+            SolverPath.IPOPT: self._solve_reference,
+        }
+
+    # -- reference ------------------------------------------------------------------
+    def reset(self, x_r: Any, u_r: Any, u_prev: Any | None = None,
+              z0: Any | None = None) -> None:
+        """Linearise at (x_r, u_r), rebuild the problem, zero the integral state.
+
+        u_prev: the command in force (default u_r); it is clipped to the section
+        bounds, since the first move is limited to u_prev +- rate dt.
+        """
+        lin = linearise(self.model, x_r, u_r, self.settings.dt_s)
+        self.problem = build_problem(lin, self.settings, self.rows, self.inputs)
+        self._fast = FastSolver(self.problem)
+        u_p = lin.u_r if u_prev is None else check_vector("u_prev", u_prev, N_U)
+        self._u_prev = np.clip(u_p, self.inputs.u_min, self.inputs.u_max)
+        self._z = np.zeros(N_Z) if z0 is None else check_vector("z0", z0, N_Z)
+        self.last_solution = None
+
+    def set_reference(self, reference: Any, u_prev: Any | None = None) -> None:
+        """`reset` from a 17-element reference (x_r, u_r), keeping the command in force.
+
+        The integral state restarts at zero: it carried the offset of the old
+        linearisation, which does not apply at the new one."""
+        x_r, u_r = split_reference(reference)
+        self.reset(x_r, u_r, self._u_prev if u_prev is None else u_prev)
+
+    @property
+    def integral_state(self) -> np.ndarray:
+        return self._z.copy()
+
+    @property
+    def u_prev(self) -> np.ndarray:
+        return self._u_prev.copy()
+
+    # -- solving --------------------------------------------------------------------
+    def _require_problem(self) -> MPCProblem:
+        if self.problem is None:
+            raise ControllerError("MPC has no reference: call reset(x_r, u_r) first")
+        return self.problem
+
+    def reference_solver(self) -> ReferenceSolver:
+        """The IPOPT path's NLP, built on first use (once per settings and limits)."""
+        if self._reference is None:
+            self._reference = ReferenceSolver(self.settings, self.rows)
+        return self._reference
+
+    def _solve_fast(self, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray
+                    ) -> MPCSolution:
+        if self._fast is None:
+            raise ControllerError("MPC has no reference: call reset(x_r, u_r) first")
+        sol = self._fast.solve(dx0, z0, u_prev)
+        if not sol.success:
+            ref = self._solve_reference(dx0, z0, u_prev)
+            return MPCSolution(u=ref.u, slack=ref.slack, term_slack=ref.term_slack,
+                               cost=ref.cost, iterations=sol.iterations + ref.iterations,
+                               success=ref.success, accurate=ref.accurate,
+                               status_text=ref.status_text, path="ipopt(fallback)",
+                               n_cuts=sol.n_cuts)
+        return sol
+
+    def _solve_reference(self, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray
+                         ) -> MPCSolution:
+        return self.reference_solver().solve(self._require_problem(), dx0, z0, u_prev)
+
+    def solve(self, x: Any, path: SolverPath | str | None = None, z0: Any | None = None,
+              u_prev: Any | None = None) -> MPCSolution:
+        """Solve the MPC problem at the absolute state x without advancing the controller.
+
+        Defaults: the carried integral state and previous command, the configured path.
+        """
+        problem = self._require_problem()
+        xv = check_vector("x", x, N_X)
+        zv = self._z if z0 is None else check_vector("z0", z0, N_Z)
+        up = self._u_prev if u_prev is None else np.clip(
+            check_vector("u_prev", u_prev, N_U), self.inputs.u_min, self.inputs.u_max)
+        chosen = self.settings.solver if path is None else SolverPath(path)
+        return self._paths[chosen](xv - problem.lin.x_r, zv, up)
+
+    def step(self, x: Any, t: float) -> tuple[np.ndarray, ControllerStatus]:
+        """One 10 ms control step: measured state in, valve sections out (Sec. 3.2)."""
+        t0 = time.perf_counter()
+        problem = self._require_problem()
+        xv = check_vector("x", x, N_X)
+        dx0 = xv - problem.lin.x_r
+        sol = self._paths[self.settings.solver](dx0, self._z, self._u_prev)
+        if sol.success:
+            u = problem.lin.u_r + sol.first_move
+            code = StatusCode.OK if sol.accurate else StatusCode.INACCURATE
+        else:
+            u = self._u_prev.copy()
+            code = StatusCode.FAILED
+        lo, hi = self.inputs.first_move_bounds(self._u_prev, self.settings.dt_s)
+        u = np.clip(u, lo, hi)
+        self._z = self._z + self.settings.dt_s * np.asarray(self.settings.k_i_diag_1_s) \
+            * dx0[list(XZ_INDEX)]
+        self._u_prev = u.copy()
+        self.last_solution = sol
+        elapsed_ms = (time.perf_counter() - t0) * 1e3
+        status = ControllerStatus(
+            t_s=float(t), solve_time_ms=elapsed_ms, status=code,
+            status_text=sol.status_text, cost=sol.cost if sol.success else float("nan"),
+            max_violation=measured_violation(self.rows, self.inputs, xv, u),
+            slack=sol.total_slack if sol.success else 0.0, iterations=sol.iterations,
+            solver_path=sol.path,
+        )
+        return u, status
+
+
+def build_mpc(model: Any, settings: MPCSettings | None = None, limits: Any | None = None,
+              x_r: Any | None = None, u_r: Any | None = None) -> MPCController:
+    """An MPC controller on `model`; reset at (x_r, u_r) when both are given
+    (default: the nominal equilibrium x = 1, u = 1)."""
+    mpc = MPCController(model, settings, limits)
+    mpc.reset(np.ones(N_X) if x_r is None else x_r, np.ones(N_U) if u_r is None else u_r)
+    return mpc

@@ -1,0 +1,475 @@
+"""Fast MPC path: the exact condensed QP solved with DAQP, ellipsoids by cutting planes.
+
+Decision vector v = (U, s, sigma, sigma_T): the stacked input deviations, the
+epigraph variable of the scenario max, the state-row slacks and the terminal
+slacks. The QP (see `mpc_problem.py` for why it is exact):
+
+    min 0.5 U'HU + f_0'U + s + rho 1'sigma + rho_T 1'sigma_T
+    s.t. g_i'U - s <= -c_i                      (epigraph, every scenario)
+         A_state U - E sigma <= b_tight - N x_0  (soft, scenario-tightened)
+         |u_{k+1} - u_k| <= rate dt              (sectional velocity)
+         section bounds, first move within u_prev +- rate dt (hard)
+         sigma, sigma_T >= 0.
+
+The terminal constraints x_{t}'P x_{t} <= alpha_P + sigma_T are quadratic. They
+are not linearised blindly: the QP is solved without them, the ellipsoids are
+checked, and only while one is violated (beyond `ellipsoid_tol * alpha_P`) a
+tangent half-space of the violated ellipsoid at the current terminal state is
+added and the QP re-solved (Kelley's cutting planes; each cut is implied by the
+ellipsoid, so the feasible set is never enlarged, and for an active ellipsoid
+the iterates converge quadratically). If `max_cuts` rounds do not suffice, the
+caller falls back to the IPOPT path.
+"""
+
+from __future__ import annotations
+
+import math
+
+import daqp
+import numpy as np
+
+from .errors import SolverError
+from .mpc_problem import MPCProblem
+from .settings import N_U
+from .solution import MPCSolution, objective, terminal_values
+
+__all__ = ["FastSolver", "DAQP_EXIT"]
+
+# exit flags of DAQP (daqp.solve docstring and its documentation)
+DAQP_EXIT = {
+    1: "optimal",
+    2: "soft optimal",
+    -1: "infeasible",
+    -2: "cycling",
+    -3: "unbounded",
+    -4: "iteration limit",
+    -5: "nonconvex",
+    -6: "initial active set overdetermined",
+    -7: "time limit",
+}
+_INF = 1e30
+
+
+class FastSolver:
+    """Condensed QP of one `MPCProblem` with a reusable DAQP workspace."""
+
+    def __init__(self, problem: MPCProblem) -> None:
+        self.problem = problem
+        st = problem.settings
+        nu = problem.n_u_dec
+        self._nu = nu
+        self._i_s = nu
+        self._i_sig = nu + 1
+        self._i_sigt = nu + 1 + problem.n_slack
+        nv = self._i_sigt + problem.n_term_slack
+        self._nv = nv
+        h = np.zeros((nv, nv))
+        h[:nu, :nu] = problem.hess
+        self._h = h
+        f = np.zeros(nv)
+        f[self._i_s] = 1.0
+        f[self._i_sig:self._i_sigt] = st.state_slack_penalty
+        f[self._i_sigt:] = st.terminal_slack_penalty
+        self._f_const = f
+
+        blocks = []
+        lo_parts = []
+        hi_parts = []
+        # horizon rate rows
+        n_rate = (st.n_u - 1) * N_U
+        a_rate = np.zeros((n_rate, nv))
+        for k in range(1, st.n_u):
+            for j in range(N_U):
+                r = (k - 1) * N_U + j
+                a_rate[r, k * N_U + j] = 1.0
+                a_rate[r, (k - 1) * N_U + j] = -1.0
+        blocks.append(a_rate)
+        lo_parts.append(-np.tile(problem.rate_step, st.n_u - 1))
+        hi_parts.append(np.tile(problem.rate_step, st.n_u - 1))
+        # epigraph rows
+        n_s = problem.g.shape[0]
+        a_epi = np.zeros((n_s, nv))
+        a_epi[:, :nu] = problem.g
+        a_epi[:, self._i_s] = -1.0
+        blocks.append(a_epi)
+        # state rows
+        n_st = problem.a_state.shape[0]
+        a_st = np.zeros((n_st, nv))
+        a_st[:, :nu] = problem.a_state
+        a_st[np.arange(n_st), self._i_sig + problem.slack_of_row] = -1.0
+        blocks.append(a_st)
+        self._a = np.ascontiguousarray(np.vstack(blocks))
+        self._rows_rate = slice(0, n_rate)
+        self._rows_epi = slice(n_rate, n_rate + n_s)
+        self._rows_state = slice(n_rate + n_s, n_rate + n_s + n_st)
+        n_rows = self._a.shape[0]
+        self._n_rows = n_rows
+
+        self._bu = np.full(nv + n_rows, _INF)
+        self._bl = np.full(nv + n_rows, -_INF)
+        # simple bounds: inputs (first block set per step), slacks >= 0
+        self._bl[nu:nv] = -_INF
+        self._bl[self._i_sig:nv] = 0.0
+        u_hi = np.tile(problem.u_hi_dev, st.n_u)
+        u_lo = np.tile(problem.u_lo_dev, st.n_u)
+        self._bu[:nu] = u_hi
+        self._bl[:nu] = u_lo
+        off = nv
+        self._bl[off + self._rows_rate.start:off + self._rows_rate.stop] = lo_parts[0]
+        self._bu[off + self._rows_rate.start:off + self._rows_rate.stop] = hi_parts[0]
+        self._sense = np.zeros(nv + n_rows, dtype=np.int32)
+        self._settings = {"primal_tol": st.daqp_primal_tol, "iter_limit": 5000}
+        self._model = daqp.Model()
+        self._model.setup(self._h, self._f_const.copy(), self._a, self._bu.copy(),
+                          self._bl.copy(), self._sense.copy())
+        for key, val in self._settings.items():
+            self._model.settings[key] = val
+        self._full = np.vstack([np.eye(nv), self._a])  # simple bounds, then rows
+        self._warm_lam: np.ndarray | None = None  # active set of the last multiplier step
+        # Second workspace for a single soft ellipsoid with positive slack: the
+        # penalty rho_T (q - alpha) is a fixed quadratic, so its Hessian is set once.
+        self._model_slack: daqp.Model | None = None
+        if problem.term_offsets.shape[0] == 1:
+            n = problem.lin.a_c.shape[0]
+            g_t = problem.gamma[-n:]
+            self._hess_term = g_t.T @ problem.terminal.p @ g_t
+            l_p = np.linalg.cholesky(problem.terminal.p)  # P = L L'
+            self._l_t = l_p.T
+            self._m_full = np.zeros((n, nv))
+            self._m_full[:, :nu] = l_p.T @ g_t
+            h_rho = self._h.copy()
+            h_rho[:nu, :nu] += 2.0 * st.terminal_slack_penalty * self._hess_term
+            self._h_rho = h_rho
+            self._model_slack = daqp.Model()
+            bu_rho = self._bu.copy()
+            bu_rho[self._i_sigt:nv] = 0.0
+            self._model_slack.setup(h_rho, self._f_const.copy(), self._a, bu_rho,
+                                    self._bl.copy(), self._sense.copy())
+            for key, val in self._settings.items():
+                self._model_slack.settings[key] = val
+
+    def _vectors(self, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        p = self.problem
+        nv = self._nv
+        f = self._f_const.copy()
+        f[:self._nu] = p.nominal_gradient(dx0, z0)
+        bu = self._bu.copy()
+        bl = self._bl.copy()
+        lo1, hi1 = p.first_move_bounds(u_prev)
+        bl[:N_U] = lo1
+        bu[:N_U] = hi1
+        c = p.scenario_constants(dx0, z0)
+        bu[nv + self._rows_epi.start:nv + self._rows_epi.stop] = -c
+        bu[nv + self._rows_state.start:nv + self._rows_state.stop] = p.state_rhs(dx0)
+        return f, bu, bl
+
+    def _cut(self, dx0: np.ndarray, t: int, x_bar: np.ndarray) -> tuple[np.ndarray, float]:
+        """Tangent half-space of ellipsoid t at x_bar: 2 x_bar'P x - x_bar'P x_bar <= alpha + s."""
+        p = self.problem
+        px = p.terminal.p @ x_bar
+        row = np.zeros(self._nv)
+        row[:self._nu] = 2.0 * px @ p.gamma[-p.lin.a_c.shape[0]:]
+        row[self._i_sigt + p.slack_of_term[t]] = -1.0
+        x_free = p.phi[-p.lin.a_c.shape[0]:] @ dx0 + p.term_offsets[t]
+        rhs = p.terminal.alpha_p + float(x_bar @ px) - 2.0 * float(px @ x_free)
+        return row, rhs
+
+    def _qp_with_penalty(self, f: np.ndarray, bu: np.ndarray, bl: np.ndarray,
+                         dx0: np.ndarray, mu: float
+                         ) -> tuple[np.ndarray, np.ndarray, int, int]:
+        """min F(v) + mu (x_T'P x_T - alpha) over the linear rows, sigma_T fixed at 0.
+
+        x_T is the single constrained terminal state (n_t = 1); returns
+        (v, multipliers, flag, iterations).
+        """
+        p = self.problem
+        n = p.lin.a_c.shape[0]
+        g_t = p.gamma[-n:]
+        x_free = p.phi[-n:] @ dx0 + p.term_offsets[0]
+        f_mu = f.copy()
+        f_mu[:self._nu] += 2.0 * mu * (g_t.T @ (p.terminal.p @ x_free))
+        bu_mu = bu.copy()
+        bu_mu[self._i_sigt:self._nv] = 0.0
+        if mu == p.settings.terminal_slack_penalty and self._model_slack is not None:
+            self._model_slack.update(f=f_mu, bupper=bu_mu, blower=bl)
+            x, _, flag, info = self._model_slack.solve()
+        else:
+            h = self._h.copy()
+            h[:self._nu, :self._nu] += 2.0 * mu * self._hess_term
+            x, _, flag, info = daqp.solve(h, f_mu, self._a, bu_mu, bl, self._sense,
+                                          **self._settings)
+        return x, np.asarray(info["lam"]), int(flag), int(info["iterations"])
+
+    def _reduced_root(self, f: np.ndarray, bu: np.ndarray, bl: np.ndarray, dx0: np.ndarray,
+                      lam: np.ndarray, lo: float, hi: float, tol: float
+                      ) -> tuple[float, np.ndarray, bool] | None:
+        """Root of q(U(mu)) = alpha with the active set of `lam` held fixed, and a KKT check.
+
+        On the active set W the QP min F + mu q is an equality-constrained one:
+        v = v_p + Z y (A_W v_p = b_W, Z a null-space basis). With H_r = Z'HZ = R'R
+        and the eigen-decomposition of R^{-T}(2 M_r'M_r)R^{-1} = V diag(l) V'
+        (q = ||c_0 + M v||^2, M = L'Gamma_T, P = L L'), y = R^{-1} V eta and
+        eta_i(mu) = -(a_i + mu b_i) / (1 + mu l_i): q(mu) is an explicit rational
+        function, as in the trust-region subproblem. Newton steps on
+        psi = q^{-1/2} - alpha^{-1/2} (nearly linear) inside (lo, hi) find the root.
+        The result is then checked for the full QP's KKT conditions (primal
+        feasibility of every row, signs of the active multipliers): if they hold
+        it is the QP's solution at that mu and no QP call is needed.
+        Returns (mu, v, kkt_ok) or None when the reduced problem is degenerate.
+        """
+        p = self.problem
+        nv = self._nv
+        alpha = p.terminal.alpha_p
+        act = np.flatnonzero(lam != 0.0)
+        act = act[(act < self._i_sigt) | (act >= nv)]  # sigma_T is fixed below
+        n_fix = nv - self._i_sigt
+        bound_all = np.where(lam > 0.0, bu, bl)
+        a_w = np.vstack([self._full[act], np.eye(nv)[self._i_sigt:]])
+        b_w = np.concatenate([bound_all[act], np.zeros(n_fix)])
+        u_s, s_v, vt = np.linalg.svd(a_w)
+        rank = int(np.sum(s_v > 1e-10 * max(s_v[0], 1.0)))
+        v_p = vt[:rank].T @ ((u_s[:, :rank].T @ b_w) / s_v[:rank])
+        if np.max(np.abs(a_w @ v_p - b_w)) > 1e-8 * max(1.0, float(np.max(np.abs(b_w)))):
+            return None
+        z = vt[rank:].T
+        c0 = self._l_t @ (p.phi[-p.lin.a_c.shape[0]:] @ dx0 + p.term_offsets[0])
+        if z.shape[1] == 0:
+            v = v_p
+            eta_n = None
+        else:
+            h_r = z.T @ self._h @ z
+            try:
+                r_chol = np.linalg.cholesky(0.5 * (h_r + h_r.T)).T  # upper: H_r = R'R
+            except np.linalg.LinAlgError:
+                return None
+            m_r = self._m_full @ z
+            r_inv = np.linalg.inv(r_chol)
+            bm = r_inv.T @ (2.0 * m_r.T @ m_r) @ r_inv
+            l_eig, v_eig = np.linalg.eigh(0.5 * (bm + bm.T))
+            t_map = r_inv @ v_eig
+            n_map = m_r @ t_map
+            r0 = c0 + self._m_full @ v_p
+            a_c = t_map.T @ (z.T @ (self._h @ v_p + f))
+            b_c = 2.0 * n_map.T @ r0
+            eta_n = (a_c, b_c, l_eig, r0, n_map, t_map)
+        mu = math.sqrt(lo * hi) if lo > 0.0 else min(1.0, 1e-3 * hi)
+        if eta_n is not None:
+            a_c, b_c, l_eig, r0, n_map, t_map = eta_n
+            for _ in range(50):
+                den = 1.0 + mu * l_eig
+                eta = -(a_c + mu * b_c) / den
+                r = r0 + n_map @ eta
+                q = float(r @ r)
+                if abs(q - alpha) <= tol:
+                    break
+                if q > alpha:
+                    lo = max(lo, mu)
+                else:
+                    hi = min(hi, mu)
+                d_eta = -(b_c - l_eig * a_c) / den**2
+                slope = 2.0 * float(r @ (n_map @ d_eta))
+                cand = math.nan
+                if slope < 0.0 and q > 0.0:
+                    cand = mu + (1.0 / math.sqrt(q) - 1.0 / math.sqrt(alpha)) * 2.0 \
+                        * q**1.5 / slope
+                if not (math.isfinite(cand) and lo < cand < hi):
+                    cand = math.sqrt(lo * hi) if lo > 0.0 else 0.1 * mu
+                mu = cand
+                if hi - lo <= 1e-14 * hi:
+                    break
+            eta = -(a_c + mu * b_c) / (1.0 + mu * l_eig)
+            v = v_p + z @ (t_map @ eta)
+        # KKT check of the full QP at this mu (sigma_T fixed at 0)
+        res_x = c0 + self._m_full @ v
+        grad = self._h @ v + f + 2.0 * mu * (self._m_full.T @ res_x)
+        lam_w = np.linalg.lstsq(a_w.T, -grad, rcond=None)[0]
+        stat_ok = np.max(np.abs(grad + a_w.T @ lam_w)) <= 1e-7 * max(1.0, float(
+            np.max(np.abs(grad))))
+        side = np.concatenate([np.sign(lam[act]), np.zeros(n_fix)])
+        dual_ok = bool(np.all(side * lam_w >= -1e-9 * max(1.0, float(np.max(np.abs(lam_w))))))
+        vals = self._full @ v
+        bu_f = bu.copy()
+        bu_f[self._i_sigt:nv] = 0.0
+        ptol = 1e-9 * np.maximum(1.0, np.abs(bu_f))
+        primal_ok = bool(np.all(vals <= bu_f + ptol) and np.all(vals >= bl - ptol))
+        q = float(res_x @ res_x)
+        ok = stat_ok and dual_ok and primal_ok and abs(q - alpha) <= tol and 0.0 < mu
+        return mu, v, bool(ok)
+
+    def _accept(self, v: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """A KKT-verified multiplier step: sigma_T = 0; its active set warms the next step."""
+        v = v.copy()
+        v[self._i_sigt:self._nv] = 0.0
+        self._warm_lam = lam.copy()
+        return v
+
+    def _single_ellipsoid(self, f: np.ndarray, bu: np.ndarray, bl: np.ndarray,
+                          dx0: np.ndarray, x0: np.ndarray, lam0: np.ndarray, tol: float
+                          ) -> tuple[np.ndarray | None, int, int, str]:
+        """Exact step for one soft ellipsoid q(U) <= alpha + sigma_T, sigma_T >= 0.
+
+        The KKT multiplier mu of the ellipsoid lies in [0, rho_T]; mu = 0 was ruled
+        out by the caller (its QP, (x0, lam0), violates the ellipsoid). At
+        mu = rho_T the slack is positive and the problem is the QP
+        min F + rho_T (q - alpha): if its solution has q >= alpha it is optimal.
+        Otherwise h(mu) = q(U(mu)) - alpha, continuous and non-increasing in mu
+        (the derivative of the concave dual function), has a root in (0, rho_T),
+        where sigma_T = 0 and the ellipsoid holds with equality (within `tol`).
+        Each round solves for the root with the latest QP's active set held
+        fixed (`_reduced_root`, linear algebra only) and accepts it when the
+        full KKT conditions hold; otherwise a QP at that mu narrows the bracket
+        and supplies the next active set (bisection guards against stalls).
+        Returns (v, iterations, QP count, how).
+        """
+        p = self.problem
+        rho = p.settings.terminal_slack_penalty
+        alpha = p.terminal.alpha_p
+        iters = 0
+        if self._warm_lam is not None:
+            # the previous step's active set usually still holds (closed loop)
+            red = self._reduced_root(f, bu, bl, dx0, self._warm_lam, 0.0, rho, tol)
+            if red is not None and red[2]:
+                return self._accept(red[1], self._warm_lam), iters, 0, "multiplier"
+        x, lam, flag, it = self._qp_with_penalty(f, bu, bl, dx0, rho)
+        iters += it
+        n_qp = 1
+        if flag not in (1, 2):
+            return None, iters, n_qp, f"DAQP: {DAQP_EXIT.get(flag, str(flag))}"
+        h_rho = float(terminal_values(p, dx0, x[:self._nu])[0]) - alpha
+        if h_rho >= -tol:
+            x = x.copy()
+            x[self._i_sigt:self._nv] = max(h_rho, 0.0)
+            return x, iters, n_qp, "slack"
+        lo, hi = 0.0, rho
+        x_hi = x
+        h0 = float(terminal_values(p, dx0, x0[:self._nu])[0]) - alpha
+        order = [lam, lam0] if -h_rho < h0 else [lam0, lam]
+        for lam_w in order:
+            red = self._reduced_root(f, bu, bl, dx0, lam_w, lo, hi, tol)
+            if red is not None and red[2]:
+                return self._accept(red[1], lam_w), iters, n_qp, "multiplier"
+        for _ in range(40):
+            mu = red[0] if red is not None else math.nan
+            if not lo < mu < hi:
+                mu = math.sqrt(lo * hi) if lo > 0.0 else 1e-3 * hi
+            x_mu, lam_mu, flag, it = self._qp_with_penalty(f, bu, bl, dx0, mu)
+            iters += it
+            n_qp += 1
+            if flag not in (1, 2):
+                return None, iters, n_qp, f"DAQP: {DAQP_EXIT.get(flag, str(flag))}"
+            h_mu = float(terminal_values(p, dx0, x_mu[:self._nu])[0]) - alpha
+            if abs(h_mu) <= tol:
+                self._warm_lam = lam_mu.copy()
+                return x_mu, iters, n_qp, "multiplier"
+            if h_mu > 0.0:
+                lo = mu
+            else:
+                hi, x_hi = mu, x_mu
+            if hi - lo <= 1e-14 * hi:
+                return x_hi, iters, n_qp, "multiplier"
+            red = self._reduced_root(f, bu, bl, dx0, lam_mu, lo, hi, tol)
+            if red is not None and red[2]:
+                return self._accept(red[1], lam_mu), iters, n_qp, "multiplier"
+        return None, iters, n_qp, "multiplier search did not converge"
+
+    def _cutting_planes(self, x: np.ndarray, f: np.ndarray, bu: np.ndarray,
+                        bl: np.ndarray, dx0: np.ndarray, tol: float
+                        ) -> tuple[np.ndarray | None, int, int, str]:
+        """Several ellipsoids: Kelley's cutting planes until all hold within `tol`."""
+        p = self.problem
+        alpha = p.terminal.alpha_p
+        cut_rows: list[np.ndarray] = []
+        cut_rhs: list[float] = []
+        iters = 0
+        for n_cuts in range(1, p.settings.max_cuts + 1):
+            u = x[:self._nu]
+            x_t = p.terminal_nominal(dx0, u)[None, :] + p.term_offsets
+            q = np.einsum("ij,jk,ik->i", x_t, p.terminal.p, x_t)
+            viol = q - alpha - x[self._i_sigt + p.slack_of_term]
+            for t in np.flatnonzero(viol > tol):
+                row, rhs = self._cut(dx0, int(t), x_t[t])
+                cut_rows.append(row)
+                cut_rhs.append(rhs)
+            n_c = len(cut_rows)
+            a_all = np.vstack([self._a, np.array(cut_rows)])
+            bu_all = np.concatenate([bu, np.array(cut_rhs)])
+            bl_all = np.concatenate([bl, np.full(n_c, -_INF)])
+            sense = np.zeros(bu_all.size, dtype=np.int32)
+            x, _, flag, info = daqp.solve(self._h, f, a_all, bu_all, bl_all, sense,
+                                          **self._settings)
+            iters += int(info["iterations"])
+            if flag not in (1, 2):
+                return None, iters, n_cuts, f"DAQP: {DAQP_EXIT.get(int(flag), str(flag))}"
+            q = terminal_values(p, dx0, x[:self._nu])
+            if np.all(q - alpha - x[self._i_sigt + p.slack_of_term] <= tol):
+                return x, iters, n_cuts, "cuts"
+        return None, iters, p.settings.max_cuts, "cuts exhausted"
+
+    def solve(self, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray) -> MPCSolution:
+        """Solve at measured deviation dx0, integral state z0 and previous command u_prev.
+
+        Path "daqp": one QP, ellipsoids inactive. "daqp+slack": one ellipsoid
+        with positive slack (two QPs). "daqp+mu(n)": one ellipsoid met exactly
+        by the multiplier search (n QPs). "daqp+cuts(n)": several ellipsoids,
+        n cutting-plane rounds. `success` is False (the caller then falls back
+        to IPOPT) when DAQP fails or the exact step does not converge.
+        """
+        p = self.problem
+        st = p.settings
+        f, bu, bl = self._vectors(dx0, z0, u_prev)
+        self._model.update(f=f, bupper=bu, blower=bl)
+        x, _, flag, info = self._model.solve()
+        iters = int(info["iterations"])
+        if flag not in (1, 2):
+            return self._failed(int(flag), iters)
+        lam = np.asarray(info["lam"])
+        alpha = p.terminal.alpha_p
+        tol = st.ellipsoid_tol * max(alpha, 1e-12)
+        q = terminal_values(p, dx0, x[:self._nu])
+        path = "daqp"
+        n_cuts = 0
+        if np.any(q - alpha - x[self._i_sigt + p.slack_of_term] > tol):
+            if p.term_offsets.shape[0] == 1:
+                x_new, it, n_qp, how = self._single_ellipsoid(f, bu, bl, dx0, x, lam, tol)
+                path = "daqp+slack" if how == "slack" else f"daqp+mu({n_qp})"
+            else:
+                x_new, it, n_cuts, how = self._cutting_planes(x, f, bu, bl, dx0, tol)
+                path = f"daqp+cuts({n_cuts})"
+            iters += it
+            if x_new is None:
+                return MPCSolution(u=x[:self._nu].copy(), slack=np.zeros(p.n_slack),
+                                   term_slack=np.zeros(p.n_term_slack), cost=float("nan"),
+                                   iterations=iters, success=False, accurate=False,
+                                   status_text=how, path=path, n_cuts=n_cuts)
+            x = x_new
+            flag = 1
+        u = x[:self._nu].copy()
+        lo1, hi1 = p.first_move_bounds(u_prev)
+        u[:N_U] = np.clip(u[:N_U], lo1, hi1)
+        slack = np.maximum(x[self._i_sig:self._i_sigt], 0.0)
+        q = terminal_values(p, dx0, u)
+        term_slack = np.zeros(p.n_term_slack)
+        np.maximum.at(term_slack, p.slack_of_term, q - alpha)
+        # DAQP's fval is that of its proximal iterations when H is singular (the
+        # epigraph and slack variables enter linearly): evaluate the objective.
+        cost = objective(p, dx0, z0, u, slack, term_slack)
+        return MPCSolution(u=u, slack=slack, term_slack=term_slack, cost=cost,
+                           iterations=iters, success=True, accurate=flag == 1,
+                           status_text=DAQP_EXIT.get(int(flag), str(flag)), path=path,
+                           n_cuts=n_cuts)
+
+    def _failed(self, flag: int, iters: int, n_cuts: int = 0) -> MPCSolution:
+        p = self.problem
+        text = DAQP_EXIT.get(int(flag), f"exit flag {flag}")
+        return MPCSolution(u=np.zeros(p.n_u_dec), slack=np.zeros(p.n_slack),
+                           term_slack=np.zeros(p.n_term_slack), cost=float("nan"),
+                           iterations=iters, success=False, accurate=False,
+                           status_text=f"DAQP: {text}", path="daqp", n_cuts=n_cuts)
+
+
+def require(sol: MPCSolution) -> MPCSolution:
+    """Raise SolverError unless the solve succeeded."""
+    if not sol.success:
+        raise SolverError(f"MPC {sol.path}: {sol.status_text}")
+    return sol
