@@ -106,3 +106,57 @@ def test_nodes_drop_malformed_messages_and_keep_running(ros_processes, ros_env, 
     time.sleep(0.3)
     errors = [s for s in conv.stderr_lines + conv.stdout_lines if "dropped a message" in s]
     assert len(errors) == 3, conv.transcript()
+
+
+def test_actuator_follows_a_step_as_a_rate_limited_second_order_servo(
+        ros_processes, ros_env, tmp_path):
+    from lpre_plant.actuator import ServoParameters, ValveServo
+    from lpre_plant.scenario import servo_at_start
+
+    act = ros_processes(["-m", "lpre_plant.actuator_node"], ros_env)
+    drive = ros_processes([HERE / "graph_drive.py", "actuator", tmp_path / "a.json"], ros_env)
+    assert wait_exit(drive, 90) == 0, drive.transcript() + act.transcript()
+    got = np.array(json.loads((tmp_path / "a.json").read_text()))
+    assert got.shape == (400, 6)
+    # the same servo stepped in process gives the same angles (second order, limits)
+    servo, cmd0 = servo_at_start(RunConfig())
+    step = cmd0 + np.array([0.02, 0.02, 0.6, 0.6, 0.02])
+    ref = np.array([ValveServo.step(servo, step, 1e-3) for _ in range(400)])
+    assert np.max(np.abs(got[:, 1:] - ref)) < 1e-12
+    rate = np.abs(np.diff(got[:, 1:], axis=0)) / 1e-3
+    limit = ServoParameters().rate_max_rad_s
+    assert np.all(rate <= limit * (1 + 1e-9))
+    assert np.max(rate[:, 2]) == pytest.approx(limit[2], rel=1e-6)  # the big step hits it
+    assert abs(got[-1, 1] - step[0]) < 2e-3  # the small step has settled by 0.4 s
+
+
+def test_conversion_round_trip_over_topics(ros_processes, ros_env, tmp_path):
+    from lpre_plant.valves import sections_from_angles
+
+    ros_processes(["-m", "lpre_plant.conversion_node"], ros_env)
+    drive = ros_processes([HERE / "graph_drive.py", "conversion", tmp_path / "c.json"], ros_env)
+    assert wait_exit(drive, 60) == 0, drive.transcript()
+    rows = json.loads((tmp_path / "c.json").read_text())
+    sent = np.array([r[1:] for r in rows if r[0] == "sent"])
+    back = np.array([r for r in rows if r[0] != "sent"])
+    assert len(back) == len(sent) == 50
+    assert np.allclose(back[:, 0], sent[:, 0])  # same stamps
+    assert np.max(np.abs(sections_from_angles(back[:, 1:]) - sent[:, 1:])) < 1e-12
+
+
+def test_plant_outputs_respond_to_the_valve_angles(ros_processes, ros_env, tmp_path):
+    finals = []
+    for i, open_rad in enumerate((0.0, 0.3)):
+        env = ros_env if i == 0 else dict(ros_env)
+        plant = ros_processes(["-m", "lpre_plant.plant_node", *params(
+            t_end_s=1.8, ready_state_subscribers=1)], env)
+        drive = ros_processes([HERE / "graph_drive.py", "plant", tmp_path / f"p{i}.json",
+                               str(open_rad)], env)
+        assert wait_exit(plant, 90) == 0, plant.transcript()
+        assert wait_exit(drive, 30) == 0, drive.transcript()
+        out = np.array(json.loads((tmp_path / f"p{i}.json").read_text()))
+        assert out.shape[1] == 13 and out[-1, 0] == pytest.approx(1.8)
+        finals.append(out[-1, 1:])
+    # opening the GG fuel valve: more GG power, higher p_CC, lower MR_GG
+    assert finals[1][0] > finals[0][0] + 1.0  # p_CC_bar
+    assert finals[1][3] < finals[0][3]  # MR_GG
