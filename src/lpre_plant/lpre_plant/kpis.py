@@ -182,6 +182,12 @@ def verification_time(t: np.ndarray, margin: np.ndarray) -> float | None:
 
 
 def _last_entry(t: np.ndarray, margin: np.ndarray) -> float | None:
+    """Entry time into {every margin >= 0} after its last exit; None if it ends outside.
+
+    Between the last bad sample k and sample k+1 each margin still negative
+    at k is interpolated linearly to its zero; the latest of those zeros
+    counts (a non-finite margin counts as reaching zero at t[k+1]).
+    """
     bad = ~np.all(margin >= 0.0, axis=1)
     if not bad.any():
         return float(t[0])
