@@ -71,8 +71,9 @@ def check_equal(probe_out: Path, run) -> None:
     cmd = np.array(got["/lpre/valve_sections_cmd"])
     assert len(cmd) == len(run.u_cmd) + 1
     assert np.max(np.abs(cmd[:-1, 1:] - run.u_cmd)) < 1e-9
-    angles = np.array(got["/lpre/valve_angles"])
-    assert np.max(np.abs(angles[:-1, 1:] - run.alpha)) < 1e-9
+    angles = np.array(got["/lpre/valve_angles"])  # one per tick the plant integrates
+    assert np.allclose(angles[:, 0], run.t[:-1], atol=1e-12, rtol=0)
+    assert np.max(np.abs(angles[:, 1:] - run.alpha)) < 1e-9
     # one command per 10 ms of simulation time
     assert np.allclose(np.diff(cmd[:, 0]), 0.01, atol=1e-9)
 

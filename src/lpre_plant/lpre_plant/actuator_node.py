@@ -1,11 +1,14 @@
 """Actuator node: the five valve servos (second-order, rate limited).
 
-Ticks with the plant: on each /lpre/state stamped t_k it advances the servos
-by one tick holding the angle command and publishes the actual angles on
-/lpre/valve_angles stamped t_k. At control ticks (lockstep) it first waits for
-the /lpre/valve_angles_cmd stamped t_k; in between, and in realtime mode, it
-holds the latest command. Its servos start where the open-loop sequence of
-the run's seed left them at t_start.
+The servo loop is internal to the valve: between two control ticks its
+motion depends only on the command it holds, not on the engine. So in
+lockstep, when the /lpre/valve_angles_cmd stamped at control tick t_k
+arrives, it steps the servos through the whole control period and publishes
+the actual angles of ticks t_k .. t_k+9 on /lpre/valve_angles, each stamped
+with its tick: every input the plant needs for those ticks is then in, with
+one round trip per control period instead of one per tick. In realtime mode
+it steps one tick per /lpre/state with the latest command. Its servos start
+where the open-loop sequence of the run's seed left them at t_start.
 
 Run: python -m lpre_plant.actuator_node [--ros-args -p seed:=3 ...]
 """
@@ -35,40 +38,34 @@ class ActuatorNode(Node):
     """Valve actuator servos between the conversion block and the plant."""
 
     def __init__(self) -> None:
-        super().__init__("lpre_actuator")
+        super().__init__("lpre_actuator", start_parameter_services=False)
         self.config = declare_run_config(self)
         self.mode = self.declare_parameter("mode", "lockstep").value
         self.watchdog = ClockWatchdog(
             self, float(self.declare_parameter("clock_timeout_s", 1.0).value))
         self.servo, self.cmd = servo_at_start(self.config)
-        self.cmds: dict[int, object] = {}
-        self.pending: list[tuple[int, float]] = []
         self.pub = vector_publisher(self, itf.TOPIC_ANGLES)
         self.cmd_in = VectorInput(self, itf.TOPIC_ANGLES_CMD, self.on_command)
         self.state_in = VectorInput(self, itf.TOPIC_STATE, self.on_state)
         self.ticks = 0
 
     def on_command(self, t: float, alpha_cmd) -> None:
-        k = self.config.tick_index(t)
+        self.cmd = alpha_cmd
         if self.mode == "realtime":
-            self.cmd = alpha_cmd
             return
-        self.cmds[k] = alpha_cmd
-        self._advance()
+        k = self.config.tick_index(t)
+        if not self.config.is_control_tick(k):
+            self.get_logger().error(f"command stamped {t:.4f} s is not on a control tick; "
+                                    "holding it from the next tick on")
+            return
+        cfg = self.config
+        for i in range(min(cfg.ticks_per_control, cfg.n_ticks - k)):
+            alpha = self.servo.step(self.cmd, cfg.tick_s)
+            publish_vector(self.pub, cfg.tick_time(k + i), alpha, itf.TOPIC_ANGLES)
+            self.ticks += 1
 
     def on_state(self, t: float, _x) -> None:
-        self.pending.append((self.config.tick_index(t), t))
-        self._advance()
-
-    def _advance(self) -> None:
-        """Step the servos for every pending tick whose command is known."""
-        while self.pending:
-            k, t = self.pending[0]
-            if self.mode == "lockstep" and self.config.is_control_tick(k):
-                if k not in self.cmds:
-                    return  # wait for the controller's command of this tick
-                self.cmd = self.cmds.pop(k)
-            self.pending.pop(0)
+        if self.mode == "realtime" and self.config.tick_index(t) < self.config.n_ticks:
             alpha = self.servo.step(self.cmd, self.config.tick_s)
             publish_vector(self.pub, t, alpha, itf.TOPIC_ANGLES)
             self.ticks += 1

@@ -26,7 +26,7 @@ class ConversionNode(Node):
     """Section-to-angle conversion block."""
 
     def __init__(self) -> None:
-        super().__init__("lpre_conversion")
+        super().__init__("lpre_conversion", start_parameter_services=False)
         self.watchdog = ClockWatchdog(
             self, float(self.declare_parameter("clock_timeout_s", 1.0).value))
         self.pub = vector_publisher(self, itf.TOPIC_ANGLES_CMD)

@@ -30,9 +30,14 @@ right-hand side with fixed-step explicit RK4 at 1e-5 s for checking.
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+import shutil
+import subprocess
 import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -69,12 +74,33 @@ def _smoothstep(t, t0, t1):
     return x * x * (3.0 - 2.0 * x)
 
 
-def _starter_flow(t, seq: StartSequence):
-    t0 = seq.starter_ignition_s
-    t_end = t0 + seq.starter_burn_s
-    up = _smoothstep(t, t0, t0 + seq.starter_rise_s)
-    down = 1.0 - _smoothstep(t, t_end - seq.starter_tail_s, t_end)
-    return seq.starter_peak_kg_s * up * down
+# The run parameters: what a seed changes in the plant (sequence timing and
+# plant dispersions). They are inputs of the compiled plant, not constants, so
+# one compiled tick serves every run of an engine design.
+RUN_PARAMETER_NAMES = (
+    "starter_ignition_s", "starter_burn_s", "starter_rise_s", "starter_tail_s",
+    "starter_peak_kg_s", "gg_ignition_s", "cc_ignition_s",
+    "pump_head_scale_h", "pump_head_scale_o", "line_loss_scale",
+    "cstar_efficiency_scale", "turbine_efficiency_scale",
+)
+
+
+def run_parameters(seq: StartSequence, disp: Dispersion) -> np.ndarray:
+    """The run-parameter vector (RUN_PARAMETER_NAMES order) of a sequence and dispersion."""
+    return np.array([
+        seq.starter_ignition_s, seq.starter_burn_s, seq.starter_rise_s, seq.starter_tail_s,
+        seq.starter_peak_kg_s, seq.gg_ignition_s, seq.cc_ignition_s,
+        disp.pump_head_scale[0], disp.pump_head_scale[1], disp.line_loss_scale,
+        disp.cstar_efficiency_scale, disp.turbine_efficiency_scale,
+    ], dtype=float)
+
+
+def _starter_flow(t, th):
+    t0, burn, rise, tail, peak = th[0], th[1], th[2], th[3], th[4]
+    t_end = t0 + burn
+    up = _smoothstep(t, t0, t0 + rise)
+    down = 1.0 - _smoothstep(t, t_end - tail, t_end)
+    return peak * up * down
 
 
 @dataclass(frozen=True)
@@ -128,13 +154,17 @@ def _gas_cavity(volume, p, e, gamma, m_in, e_in, m_out, heat):
     return dp, de
 
 
-def plant_rhs_function(engine: Engine, seq: StartSequence, disp: Dispersion) -> ca.Function:
-    """CasADi Function (x[22], alpha[5], t) -> dx[22] of the plant, SI units."""
+def plant_rhs_function(engine: Engine) -> ca.Function:
+    """CasADi Function (x[22], alpha[5], t, theta) -> dx[22] of the plant, SI units.
+
+    theta: the run parameters (RUN_PARAMETER_NAMES, see `run_parameters`).
+    """
     d, cal, ex, reg = engine.design, engine.cal, engine.extras, engine.design.reg
     co = _plant_coefficients(engine)
     x = ca.SX.sym("x", N_PLANT)
     alpha = ca.SX.sym("alpha", 5)
     t = ca.SX.sym("t")
+    th = ca.SX.sym("theta", len(RUN_PARAMETER_NAMES))
     (w_h, w_o, m_ph, m_po, p_ph, p_po, m_vch, m_vco, m_vgh, m_vgo,
      p_cc, e_cc, y_cc, p_gg, e_gg, y_gg, m_lth, m_vgc, p_lth, e_lth, p_vgc, e_vgc) = (
         x[i] for i in range(N_PLANT))
@@ -144,7 +174,7 @@ def plant_rhs_function(engine: Engine, seq: StartSequence, disp: Dispersion) -> 
     # --- pumps, discharge manifolds, leakage, friction -----------------------
     a_h, b_h, c_h, d_h, e_h = cal.pump_h_coeffs
     a_o, b_o, c_o, d_o, e_o = cal.pump_o_coeffs
-    hs_h, hs_o = disp.pump_head_scale
+    hs_h, hs_o = th[7], th[8]
     q_h, q_o = m_ph / d.rho_h_kg_m3, m_po / d.rho_o_kg_m3
     dp_pump_h = hs_h * cmp.pump_pressure_rise(d.rho_h_kg_m3, w_h, q_h, a_h, b_h, c_h)
     dp_pump_o = hs_o * cmp.pump_pressure_rise(d.rho_o_kg_m3, w_o, q_o, a_o, b_o, c_o)
@@ -154,7 +184,7 @@ def plant_rhs_function(engine: Engine, seq: StartSequence, disp: Dispersion) -> 
     leak_o = co.leak_o * ca.sqrt(smooth_pos(p_po - d.p_tank_o_pa, eps_p) + eps_p)
 
     # --- feed lines (same loss law as f_c, dispersed) ------------------------
-    ls = disp.line_loss_scale
+    ls = th[9]
 
     def line_loss(name, u_valve, m):
         k = cal.k_valve[name] / (u_valve * u_valve + reg.section**2) + cal.k_fixed[name]
@@ -162,15 +192,15 @@ def plant_rhs_function(engine: Engine, seq: StartSequence, disp: Dispersion) -> 
 
     # --- ignition and combustion gas ----------------------------------------
     rt_cold = ex.rt_cold_j_kg
-    ign_cc = _smoothstep(t, seq.cc_ignition_s, seq.cc_ignition_s + ex.ignition_rise_s)
-    ign_gg = _smoothstep(t, seq.gg_ignition_s, seq.gg_ignition_s + ex.ignition_rise_s)
-    eta_cstar = ex.cstar_efficiency * disp.cstar_efficiency_scale
+    ign_cc = _smoothstep(t, th[6], th[6] + ex.ignition_rise_s)
+    ign_gg = _smoothstep(t, th[5], th[5] + ex.ignition_rise_s)
+    eta_cstar = ex.cstar_efficiency * th[10]
     mr_cc_in = safe_ratio(m_vco, m_vch, reg.ratio_kg_s)
     e_cc_in = rt_cold + ign_cc * (eta_cstar**2 * thermo.chamber_rt(mr_cc_in) - rt_cold)
     mr_gg_in = safe_ratio(m_vgo, m_vgh, reg.ratio_kg_s)
     t_gg_ad = ex.gg_temperature_efficiency * thermo.gg_temperature(mr_gg_in)
     e_gg_prop = rt_cold + ign_gg * (thermo.gg_gas_constant(mr_gg_in) * t_gg_ad - rt_cold)
-    m_st = _starter_flow(t, seq)
+    m_st = _starter_flow(t, th)
     e_st = float(thermo.gg_gas_constant(ex.starter_mr)) * ex.starter_temperature_k
     y_st = ex.starter_mr / (1.0 + ex.starter_mr)
 
@@ -204,7 +234,7 @@ def plant_rhs_function(engine: Engine, seq: StartSequence, disp: Dispersion) -> 
 
     # --- turbine manifolds and turbines --------------------------------------
     p_amb = ex.p_ambient_pa
-    eta_t = cal.turbine_eta_max * disp.turbine_efficiency_scale
+    eta_t = cal.turbine_eta_max * th[11]
 
     def turbine(p_in, e_in_cav, area, p_in_nom, radius, omega, heat_g, volume, m_line):
         p_exh = p_amb + (d.p_exhaust_pa - p_amb) * p_in / p_in_nom
@@ -245,54 +275,78 @@ def plant_rhs_function(engine: Engine, seq: StartSequence, disp: Dispersion) -> 
         cmp.line_flow_derivative(p_gg, p_vgc, loss_vgc, d.inertance_vgc_1_m),
         dp_lth, de_lth, dp_vgc, de_vgc,
     )
-    return ca.Function("plant_rhs", [x, alpha, t], [dx], ["x", "alpha", "t"], ["dx"])
+    return ca.Function("plant_rhs", [x, alpha, t, th], [dx], ["x", "alpha", "t", "theta"], ["dx"])
 
 
-def _rosenbrock_tick(rhs: ca.Function, scale: np.ndarray, dt: float, n: int, jit: bool):
-    """n steps of the L-stable two-stage Rosenbrock method ROS2 over dt.
+def _rosenbrock_tick(rhs: ca.Function, scale: np.ndarray, dt: float, n: int) -> ca.Function:
+    """n steps of the L-stable two-stage Rosenbrock method ROS2 over dt, as one
+    Function (z = [x/scale, t], alpha, theta) -> z+.
 
     Linearly implicit with the exact Jacobian of the (time-augmented, scaled)
     right-hand side: (I - g h J) k1 = f(z), (I - g h J) k2 = f(z + h k1) - 2 k1,
     z+ = z + h (3 k1 + k2) / 2, g = 1 + 1/sqrt(2) (Verwer et al., 1999). The
-    linear solves are sparse QR inside the compiled function.
+    linear solves are sparse QR inside the function.
     """
-    nx = len(scale)
-    xs, a, t = ca.SX.sym("xs", nx), ca.SX.sym("a", 5), ca.SX.sym("t")
+    nx, nth = len(scale), rhs.size1_in(3)
+    xs, a, t, th = ca.SX.sym("xs", nx), ca.SX.sym("a", 5), ca.SX.sym("t"), ca.SX.sym("th", nth)
     z = ca.vertcat(xs, t)
-    fz = ca.vertcat(rhs(xs * ca.DM(scale), a, t) / ca.DM(scale), 1.0)
-    f = ca.Function("f", [z, a], [fz])
-    jac = ca.Function("J", [z, a], [ca.jacobian(fz, z)])
+    fz = ca.vertcat(rhs(xs * ca.DM(scale), a, t, th) / ca.DM(scale), 1.0)
+    f = ca.Function("f", [z, a, th], [fz])
+    jac = ca.Function("J", [z, a, th], [ca.jacobian(fz, z)])
     h, g = dt / n, 1.0 + 1.0 / math.sqrt(2.0)
-    zz, aa = ca.MX.sym("z", nx + 1), ca.MX.sym("a", 5)
+    zz, aa, tt = ca.MX.sym("z", nx + 1), ca.MX.sym("a", 5), ca.MX.sym("th", nth)
     zk = zz
     for _ in range(n):
-        m = ca.MX.eye(nx + 1) - g * h * jac(zk, aa)
-        k1 = ca.solve(m, f(zk, aa), "qr")
-        k2 = ca.solve(m, f(zk + h * k1, aa) - 2.0 * k1, "qr")
+        m = ca.MX.eye(nx + 1) - g * h * jac(zk, aa, tt)
+        k1 = ca.solve(m, f(zk, aa, tt), "qr")
+        k2 = ca.solve(m, f(zk + h * k1, aa, tt) - 2.0 * k1, "qr")
         zk = zk + 1.5 * h * k1 + 0.5 * h * k2
-    opts = {}
-    if jit:
-        opts = {"jit": True, "compiler": "shell",
-                "jit_options": {"flags": ["-O2"], "verbose": False,
-                                "directory": tempfile.gettempdir()}}
-    try:
-        return ca.Function("plant_tick", [zz, aa], [zk], opts)
-    except RuntimeError:
-        if not jit:
-            raise
-        return ca.Function("plant_tick", [zz, aa], [zk])  # no C compiler: virtual machine
+    return ca.Function("plant_tick", [zz, aa, tt], [zk])
+
+
+def cache_dir() -> Path:
+    """Where compiled plant ticks are kept (LPRE_CACHE_DIR, else ~/.cache/lpre-bench)."""
+    return Path(os.environ.get("LPRE_CACHE_DIR", Path.home() / ".cache" / "lpre-bench"))
+
+
+def _compiled(f: ca.Function) -> ca.Function:
+    """f as C code compiled once into the cache and loaded; keyed by f's content.
+
+    Falls back to CasADi's virtual machine (slower, same numbers to rounding)
+    when no C compiler is available.
+    """
+    key = hashlib.sha256(f.serialize().encode()).hexdigest()[:20]
+    lib = cache_dir() / f"{f.name()}_{key}.so"
+    if not lib.exists():
+        cc = os.environ.get("CC", "cc")
+        if shutil.which(cc) is None:
+            return f
+        lib.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory() as tmp:
+            src = f.generate(f"{f.name()}_{key}.c", {"with_header": False})
+            shutil.move(src, Path(tmp) / src)
+            part = Path(tmp) / lib.name
+            res = subprocess.run([cc, "-O2", "-fPIC", "-shared", str(Path(tmp) / src), "-o",
+                                  str(part), "-lm"], capture_output=True, text=True)
+            if res.returncode != 0:
+                return f
+            os.replace(part, lib)  # atomic: concurrent builders never see half a file
+    return ca.external(f.name(), str(lib))
 
 
 class _BufferedCall:
-    """Low-overhead numeric call of a CasADi Function through its buffers."""
+    """Low-overhead numeric call of a tick Function through its buffers."""
 
-    def __init__(self, f: ca.Function) -> None:
+    def __init__(self, f: ca.Function, theta: np.ndarray) -> None:
+        self.function = f
         self._z = np.zeros(f.size1_in(0))
         self._a = np.zeros(5)
+        self._th = np.array(theta, dtype=float)
         self._out = np.zeros(f.size1_out(0))
         self._buf, self._trigger = f.buffer()
         self._buf.set_arg(0, memoryview(self._z))
         self._buf.set_arg(1, memoryview(self._a))
+        self._buf.set_arg(2, memoryview(self._th))
         self._buf.set_res(0, memoryview(self._out))
 
     def __call__(self, xs: np.ndarray, alpha: np.ndarray, t: float) -> np.ndarray:
@@ -303,11 +357,11 @@ class _BufferedCall:
         return self._out[:-1].copy()
 
 
-def _cvodes_tick(rhs: ca.Function, scale: np.ndarray, dt: float, rtol: float):
+def _cvodes_tick(rhs: ca.Function, scale: np.ndarray, dt: float, rtol: float, theta):
     """CVODES (adaptive BDF, exact Jacobian) over one tick; slower, for cross-checks."""
     nx = len(scale)
     x, p, tau = ca.SX.sym("xs", nx), ca.SX.sym("p", 6), ca.SX.sym("tau")
-    ode = rhs(x * ca.DM(scale), p[:5], p[5] + tau) / ca.DM(scale)
+    ode = rhs(x * ca.DM(scale), p[:5], p[5] + tau, ca.DM(theta)) / ca.DM(scale)
     f = ca.integrator("plant_cvodes", "cvodes", {"x": x, "p": p, "t": tau, "ode": ode}, 0.0, dt,
                       {"abstol": 1e-9, "reltol": rtol, "max_num_steps": 100000})
 
@@ -315,6 +369,27 @@ def _cvodes_tick(rhs: ca.Function, scale: np.ndarray, dt: float, rtol: float):
         return np.asarray(f(x0=xs, p=np.r_[alpha, t])["xf"]).ravel()
 
     return call
+
+
+# Per-process memo of the plant right-hand side and compiled ticks per engine
+# design: every plant of a campaign or a test shares them.
+_RHS_MEMO: dict[str, ca.Function] = {}
+_TICK_MEMO: dict[tuple, ca.Function] = {}
+
+
+def _rhs_for(engine: Engine) -> ca.Function:
+    key = repr(engine)  # frozen dataclasses: equal designs, equal repr
+    if key not in _RHS_MEMO:
+        _RHS_MEMO[key] = plant_rhs_function(engine)
+    return _RHS_MEMO[key]
+
+
+def _tick_for(engine: Engine, rhs: ca.Function, scale, dt: float, n: int, jit: bool):
+    key = (repr(engine), round(dt, 12), n, jit)
+    if key not in _TICK_MEMO:
+        f = _rosenbrock_tick(rhs, scale, dt, n)
+        _TICK_MEMO[key] = _compiled(f) if jit else f
+    return _TICK_MEMO[key]
 
 
 class Plant:
@@ -340,7 +415,8 @@ class Plant:
         base = nominal_sequence() if sequence is None else sequence
         self.sequence = self.dispersion.apply_to_sequence(base)
         self.scaling = engine_scaling(self.engine)
-        self.rhs = plant_rhs_function(self.engine, self.sequence, self.dispersion)
+        self.rhs = _rhs_for(self.engine)
+        self.theta = run_parameters(self.sequence, self.dispersion)
         self._x_scale = self.state_scale()
         if method not in ("rosenbrock", "cvodes"):
             raise ModelError(f"method must be 'rosenbrock' or 'cvodes', got {method!r}")
@@ -385,10 +461,11 @@ class Plant:
         key = round(dt, 12)
         if key not in self._ticks:
             if self.method == "rosenbrock":
-                f = _rosenbrock_tick(self.rhs, self._x_scale, dt, self.substeps, self.jit)
-                self._ticks[key] = _BufferedCall(f)
+                f = _tick_for(self.engine, self.rhs, self._x_scale, dt, self.substeps, self.jit)
+                self._ticks[key] = _BufferedCall(f, self.theta)
             else:
-                self._ticks[key] = _cvodes_tick(self.rhs, self._x_scale, dt, self._rtol)
+                self._ticks[key] = _cvodes_tick(self.rhs, self._x_scale, dt, self._rtol,
+                                                self.theta)
         return self._ticks[key]
 
     # -- stepping -------------------------------------------------------------
@@ -441,17 +518,18 @@ class Plant:
 
     def derivative(self, alpha, state=None, t=None) -> np.ndarray:
         x = self.state if state is None else state
-        return np.asarray(self.rhs(x, alpha, self.t if t is None else t)).ravel()
+        return np.asarray(self.rhs(x, alpha, self.t if t is None else t, self.theta)).ravel()
 
     def reference_step_function(self, h: float, n: int) -> ca.Function:
         """n fixed explicit RK4 steps of size h in one CasADi call (the 1e-5 s reference)."""
         x = ca.SX.sym("x", N_PLANT)
         a = ca.SX.sym("a", 5)
         t = ca.SX.sym("t")
-        k1 = self.rhs(x, a, t)
-        k2 = self.rhs(x + 0.5 * h * k1, a, t + 0.5 * h)
-        k3 = self.rhs(x + 0.5 * h * k2, a, t + 0.5 * h)
-        k4 = self.rhs(x + h * k3, a, t + h)
+        th = ca.DM(self.theta)
+        k1 = self.rhs(x, a, t, th)
+        k2 = self.rhs(x + 0.5 * h * k1, a, t + 0.5 * h, th)
+        k3 = self.rhs(x + 0.5 * h * k2, a, t + 0.5 * h, th)
+        k4 = self.rhs(x + h * k3, a, t + h, th)
         xt = ca.vertcat(x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4), t + h)
         one = ca.Function("rk4", [ca.vertcat(x, t), a], [xt])
         return one.mapaccum("rk4_n", n, [0], [0])

@@ -40,7 +40,7 @@ class PlantNode(Node):
     """The engine plant and the simulation clock."""
 
     def __init__(self) -> None:
-        super().__init__("lpre_plant")
+        super().__init__("lpre_plant", start_parameter_services=False)
         self.config = declare_run_config(self)
         self.mode = self.declare_parameter("mode", "lockstep").value
         if self.mode not in ("lockstep", "realtime"):
@@ -85,7 +85,8 @@ class PlantNode(Node):
     def publish_tick(self, t: float) -> None:
         self.pub_clock.publish(Clock(clock=_stamp(t)))
         publish_vector(self.pub_state, t, self.plant.measured_state(), itf.TOPIC_STATE)
-        publish_vector(self.pub_outputs, t, self.plant.outputs(), itf.TOPIC_OUTPUTS)
+        if self.config.is_control_tick(self.config.tick_index(t)):  # monitoring at 100 Hz
+            publish_vector(self.pub_outputs, t, self.plant.outputs(), itf.TOPIC_OUTPUTS)
 
     def run(self) -> int:
         """The continuous phase; returns the process exit code."""
@@ -100,9 +101,13 @@ class PlantNode(Node):
             return 3
         log.info(f"ready: {self.mode} run, seed {cfg.seed}, {cfg.t_start_s} s to {cfg.t_end_s} s")
         wall0 = time.monotonic()
+        self.t_step = self.t_wait = self.t_publish = 0.0
         for k in range(cfg.n_ticks + 1):
             t = cfg.tick_time(k)
+            c0 = time.perf_counter()
             self.publish_tick(t)
+            c1 = time.perf_counter()
+            self.t_publish += c1 - c0
             if k == cfg.n_ticks:
                 break
             if self.mode == "lockstep":
@@ -116,12 +121,17 @@ class PlantNode(Node):
                 self._spin_until(lambda target=target: time.monotonic() >= target,
                                  max(0.0, target - time.monotonic()) + 0.05)
                 alpha = self.latest_angles
+            c2 = time.perf_counter()
+            self.t_wait += c2 - c1
             self.plant.t = t
             self.plant.step(alpha, cfg.tick_s)
+            self.t_step += time.perf_counter() - c2
         wall = time.monotonic() - wall0
         log.info(f"done: {cfg.t_end_s - cfg.t_start_s:.3f} s simulated in {wall:.3f} s wall "
                  f"(real-time factor {(cfg.t_end_s - cfg.t_start_s) / wall:.2f}); "
                  f"{self.angles_in.rejected} malformed angle message(s) dropped")
+        log.info(f"time split: plant integration {self.t_step:.3f} s, publishing "
+                 f"{self.t_publish:.3f} s, waiting for the rest of the graph {self.t_wait:.3f} s")
         self._spin_until(lambda: False, 0.2)  # let the last messages go out
         return 0
 
