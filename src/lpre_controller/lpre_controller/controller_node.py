@@ -32,6 +32,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from lpre_plant import interfaces as itf
+from lpre_plant.limits import evaluate_limits
+from lpre_plant.nlss import engine_scaling
 from lpre_plant.node_support import (
     ClockWatchdog,
     VectorInput,
@@ -40,6 +42,7 @@ from lpre_plant.node_support import (
     use_sim_time,
     vector_publisher,
 )
+from lpre_plant.parameters import build_engine
 from lpre_plant.scenario import initial_command_sections
 
 from .errors import ControllerError
@@ -81,10 +84,13 @@ class ControllerNode(Node):
         self.u_prev = initial_command_sections(self.config)
         self.pub_cmd = vector_publisher(self, itf.TOPIC_SECTIONS_CMD)
         self.pub_status = vector_publisher(self, itf.TOPIC_CONTROLLER_STATUS)
+        self.references_refused = 0
+        self.scaling = engine_scaling(build_engine())
         self.reference_in = VectorInput(self, itf.TOPIC_REFERENCE, self.on_reference)
         self.state_in: VectorInput | None = None
         self.deadline_misses = 0
         self.steps = 0
+
         if self.mode == "realtime":
             self.create_timer(self.config.control_period_s, self.on_timer)
 
@@ -97,6 +103,13 @@ class ControllerNode(Node):
         return SetParametersResult(successful=True)
 
     def on_reference(self, t: float, ref) -> None:
+        bad = evaluate_limits(ref[:12], ref[12:], self.scaling).violated()
+        if bad:
+            self.references_refused += 1
+            what = ", ".join(f"{n} by {v:.3g}" for n, v in bad)
+            self.get_logger().error(f"refused the reference of t = {t:.3f} s: it violates the "
+                                    f"operational limits ({what}); keeping the last one")
+            return
         self.controller.set_reference(ref, self.u_prev)
         self.get_logger().info(f"reference received (t = {t:.3f} s): p_CC_r {ref[2]:.4f}; "
                                "re-linearised")
