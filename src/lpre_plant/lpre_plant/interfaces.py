@@ -25,6 +25,8 @@ import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from .errors import MessageError
+from .scaling import SECTION_NAMES as _MODEL_SECTION_NAMES
+from .scaling import STATE_NAMES as _MODEL_STATE_NAMES
 
 if TYPE_CHECKING:
     from rclpy.qos import QoSProfile
@@ -62,23 +64,10 @@ __all__ = [
 # --- vectors -----------------------------------------------------------------
 
 #: x, non-dimensional by the nominal equilibrium.
-STATE_NAMES: tuple[str, ...] = (
-    "omega_H",
-    "omega_O",
-    "p_CC",
-    "p_GG",
-    "p_LTH",
-    "p_VGC",
-    "mdot_LTH",
-    "mdot_VCH",
-    "mdot_VCO",
-    "mdot_VGH",
-    "mdot_VGO",
-    "mdot_VGC",
-)
+# The state and section orders are the model's (scaling.py, the seed paper's order).
+STATE_NAMES: tuple[str, ...] = _MODEL_STATE_NAMES
 
-#: u, valve sections, non-dimensional.
-SECTION_NAMES: tuple[str, ...] = ("A_VCH", "A_VCO", "A_VGH", "A_VGO", "A_VGC")
+SECTION_NAMES: tuple[str, ...] = _MODEL_SECTION_NAMES
 
 #: alpha, valve angles in rad, same valve order as SECTION_NAMES.
 ANGLE_NAMES: tuple[str, ...] = tuple("alpha_" + name[2:] for name in SECTION_NAMES)
