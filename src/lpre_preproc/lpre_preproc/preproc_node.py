@@ -1,0 +1,181 @@
+"""Preprocessor node: the setpoint service and the latched /lpre/reference.
+
+A thin shell around `lpre_preproc.equilibrium.Preprocessor` (seed paper
+Sec. 3.1). Its parameter `setpoint` ([p_CC_r, MR_PI_r, MR_CC_r, MR_GG_r])
+is the service: a change is solved in the set-parameters callback, and a
+refused setpoint answers successful=false with the reason, publishes nothing
+and leaves the reference in force. An accepted one is published on
+/lpre/reference (transient local, depth 1) stamped with the simulation time,
+and shown in the parameters `reference.*`, which only the node writes. A
+setpoint on /lpre/setpoint goes through the same parameter change. At
+start-up the node publishes the reference of its initial setpoint (nominal by
+default) or, if that one is refused, exits with the reason.
+
+Run: python -m lpre_preproc.preproc_node [--ros-args -p setpoint:="[0.7, 5.25, 6.0, 1.0]"]
+"""
+
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from lpre_plant import interfaces as itf
+from lpre_plant.node_support import (
+    ClockWatchdog,
+    VectorInput,
+    publish_vector,
+    use_sim_time,
+    vector_publisher,
+)
+
+from .equilibrium import Preprocessor, PreprocSettings, Reference, StartMode
+from .errors import SetpointError
+from .setpoint import NOMINAL_SETPOINT
+
+__all__ = ["PreprocNode", "main"]
+
+_STARTUP_ONLY = ("max_opening_fraction", "enforce_limits", "start", "clock_timeout_s",
+                 "stop_with_clock")
+_REFERENCE_PREFIX = "reference."
+
+
+def _reference_parameters(ref: Reference) -> list[Parameter]:
+    """The read-only `reference.*` parameters describing `ref`."""
+    name, margin = ref.min_margin
+    return [
+        Parameter("reference.setpoint", Parameter.Type.DOUBLE_ARRAY,
+                  ref.setpoint.as_array().tolist()),
+        Parameter("reference.x_r", Parameter.Type.DOUBLE_ARRAY, ref.x_r.tolist()),
+        Parameter("reference.u_r", Parameter.Type.DOUBLE_ARRAY, ref.u_r.tolist()),
+        Parameter("reference.residual", Parameter.Type.DOUBLE, float(ref.residual_norm)),
+        Parameter("reference.solve_time_ms", Parameter.Type.DOUBLE, 1e3 * ref.solve_time_s),
+        Parameter("reference.limiting", Parameter.Type.STRING, f"{name} margin {margin:.4g}"),
+        Parameter("reference.active_bounds", Parameter.Type.STRING,
+                  ",".join(ref.active_bounds)),
+    ]
+
+
+class PreprocNode(Node):
+    """The preprocessor service: setpoint parameter in, latched reference out."""
+
+    def __init__(self) -> None:
+        super().__init__("lpre_preproc")
+        use_sim_time(self)
+        setpoint = self.declare_parameter(
+            "setpoint", list(NOMINAL_SETPOINT.as_array().tolist()),
+            ParameterDescriptor(description="[p_CC_r, MR_PI_r, MR_CC_r, MR_GG_r]; setting it "
+                                "solves the equilibrium and publishes /lpre/reference"),
+        ).value
+        start = str(self.declare_parameter("start", StartMode.WARM.value).value)
+        if start not in {m.value for m in StartMode}:
+            raise SetpointError(f"parameter start must be 'warm' or 'cold', got {start!r}")
+        settings = PreprocSettings(
+            max_opening_fraction=float(self.declare_parameter("max_opening_fraction", 1.0).value),
+            enforce_limits=bool(self.declare_parameter("enforce_limits", True).value),
+            start=StartMode(start),
+        )
+        self.watchdog = ClockWatchdog(
+            self, float(self.declare_parameter("clock_timeout_s", 1.0).value))
+        self.stop_with_clock = bool(self.declare_parameter("stop_with_clock", True).value)
+        self.preproc = Preprocessor(settings=settings)
+        self.reference = self.preproc.solve(setpoint)  # SetpointError: refuse to start
+        self._pending: Reference | None = None
+        self._writing_reference = False
+        self.published = 0
+        self.refused = 0
+        for param in _reference_parameters(self.reference):
+            self.declare_parameter(param.name, param.value, ParameterDescriptor(
+                description="reference in force (read-only: written by the node)"))
+        self.pub = vector_publisher(self, itf.TOPIC_REFERENCE)
+        self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.add_post_set_parameters_callback(self.on_parameters_set)
+        self.setpoint_in = VectorInput(self, itf.TOPIC_SETPOINT, self.on_setpoint)
+        self._publish()
+
+    def on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate a parameter change; a new setpoint is solved here and refused if infeasible."""
+        self._pending = None
+        for p in params:
+            if p.name.startswith(_REFERENCE_PREFIX) and not self._writing_reference:
+                return SetParametersResult(
+                    successful=False,
+                    reason=f"{p.name} is read-only: it shows the reference in force; set "
+                           "'setpoint' instead")
+            if p.name in _STARTUP_ONLY:
+                return SetParametersResult(
+                    successful=False,
+                    reason=f"{p.name} is read at start-up; restart the node to change it")
+            if p.name == "setpoint":
+                try:
+                    self._pending = self.preproc.equilibrium(p.value)
+                except SetpointError as err:
+                    self.refused += 1
+                    self.get_logger().error(f"setpoint {list(p.value)} refused: {err}")
+                    return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
+
+    def on_parameters_set(self, params: list[Parameter]) -> None:
+        """After an accepted setpoint: put its reference in force and publish it."""
+        if self._pending is None or not any(p.name == "setpoint" for p in params):
+            return
+        self.reference = self.preproc.solve(self._pending.setpoint)  # solved: a cache hit
+        self._pending = None
+        self._writing_reference = True
+        try:
+            self.set_parameters(_reference_parameters(self.reference))
+        finally:
+            self._writing_reference = False
+        self._publish()
+
+    def on_setpoint(self, t: float, values) -> None:
+        """A setpoint on /lpre/setpoint: the same path as a parameter change."""
+        result = self.set_parameters(
+            [Parameter("setpoint", Parameter.Type.DOUBLE_ARRAY, [float(v) for v in values])])[0]
+        if not result.successful:
+            self.get_logger().error(f"/lpre/setpoint at t = {t:.3f} s refused: {result.reason}")
+
+    def _publish(self) -> None:
+        t = self.get_clock().now().nanoseconds * 1e-9
+        publish_vector(self.pub, t, self.reference.as_vector(), itf.TOPIC_REFERENCE)
+        self.published += 1
+        ref = self.reference
+        name, margin = ref.min_margin
+        self.get_logger().info(
+            f"reference published (t = {t:.3f} s) for {ref.setpoint.describe()}: residual "
+            f"{ref.residual_norm:.1e}, solved in {1e3 * ref.solve_time_s:.1f} ms, limiting "
+            f"{name} (margin {margin:.3g})")
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = PreprocNode()
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        while rclpy.ok() and not (node.stop_with_clock and node.watchdog.stalled()):
+            ex.spin_once(timeout_sec=0.1)
+        if node.watchdog.stalled():
+            node.get_logger().info(f"/clock stopped at t = {node.watchdog.sim_time:.3f} s "
+                                   "(plant gone); stopping")
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as err:  # SetpointError, or a bad start-up parameter
+        print(f"lpre_preproc: not starting: {err}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    sys.exit(code)
+
+
+if __name__ == "__main__":
+    main()
