@@ -129,6 +129,8 @@ def main(argv=None) -> int:
             graph.start("plant", ["-m", "lpre_plant.plant_node"],
                         {**run, "ready_state_subscribers": 2 if args.no_record else 3})
             plant = graph.procs["plant"]
+            (out / "pids.json").write_text(
+                json.dumps({name: p.pid for name, p in graph.procs.items()}, indent=1))
             while plant.poll() is None:
                 bad = graph.first_failure()
                 if bad or time.monotonic() - t0 > args.timeout:
