@@ -27,6 +27,7 @@ import math
 
 import daqp
 import numpy as np
+import scipy.linalg
 
 from .errors import SolverError
 from .mpc_problem import MPCProblem
@@ -125,7 +126,9 @@ class FastSolver:
         for key, val in self._settings.items():
             self._model.settings[key] = val
         self._full = np.vstack([np.eye(nv), self._a])  # simple bounds, then rows
+        self._keep = np.arange(nv + n_rows)  # constraints fresh QPs carry (`_needed_rows`)
         self._warm_lam: np.ndarray | None = None  # active set of the last multiplier step
+        self._warm_mu: float | None = None  # and its multiplier
         # Second workspace for a single soft ellipsoid with positive slack: the
         # penalty rho_T (q - alpha) is a fixed quadratic, so its Hessian is set once.
         self._model_slack: daqp.Model | None = None
@@ -161,8 +164,32 @@ class FastSolver:
         bu[:N_U] = hi1
         c = p.scenario_constants(dx0, z0)
         bu[nv + self._rows_epi.start:nv + self._rows_epi.stop] = -c
-        bu[nv + self._rows_state.start:nv + self._rows_state.stop] = p.state_rhs(dx0)
+        rhs = p.state_rhs(dx0)
+        bu[nv + self._rows_state.start:nv + self._rows_state.stop] = rhs
+        self._keep = self._needed_rows(rhs, u_prev - p.lin.u_r)
         return f, bu, bl
+
+    def _needed_rows(self, rhs: np.ndarray, u_prev_dev: np.ndarray) -> np.ndarray:
+        """Indices into [bounds; rows] of the constraints a fresh QP must carry.
+
+        Exact presolve: u_k can only lie in the box u_prev +- k rate dt cut by
+        the section bounds (first-move and horizon rate limits), so a state row
+        whose largest value over that box is below its bound (with margin) can
+        never be active, with or without its slack (>= 0), and is left out of
+        the QPs that are set up afresh within the step. The multipliers of
+        those QPs are mapped back to the full index set.
+        """
+        p = self.problem
+        n_u = p.settings.n_u
+        steps = np.arange(1, n_u + 1)[:, None] * p.rate_step[None, :]
+        lo = np.maximum(p.u_lo_dev[None, :], u_prev_dev[None, :] - steps).ravel()
+        hi = np.minimum(p.u_hi_dev[None, :], u_prev_dev[None, :] + steps).ravel()
+        a = p.a_state
+        worst = np.maximum(a * lo, a * hi).sum(axis=1)
+        needed = worst > rhs - 1e-9 * np.maximum(1.0, np.abs(rhs))
+        nv = self._nv
+        state_idx = nv + self._rows_state.start + np.flatnonzero(needed)
+        return np.concatenate([np.arange(nv + self._rows_state.start), state_idx])
 
     def _cut(self, dx0: np.ndarray, t: int, x_bar: np.ndarray) -> tuple[np.ndarray, float]:
         """Tangent half-space of ellipsoid t at x_bar: 2 x_bar'P x - x_bar'P x_bar <= alpha + s."""
@@ -197,69 +224,98 @@ class FastSolver:
         else:
             h = self._h.copy()
             h[:self._nu, :self._nu] += 2.0 * mu * self._hess_term
-            x, _, flag, info = daqp.solve(h, f_mu, self._a, bu_mu, bl, self._sense,
-                                          **self._settings)
+            keep = self._keep
+            rows = keep[keep >= self._nv] - self._nv
+            x, _, flag, info = daqp.solve(h, f_mu, self._a[rows], bu_mu[keep], bl[keep],
+                                          self._sense[keep], **self._settings)
+            lam = np.zeros(self._nv + self._n_rows)
+            lam[keep] = np.asarray(info["lam"])
+            return x, lam, int(flag), int(info["iterations"])
         return x, np.asarray(info["lam"]), int(flag), int(info["iterations"])
 
     def _reduced_root(self, f: np.ndarray, bu: np.ndarray, bl: np.ndarray, dx0: np.ndarray,
-                      lam: np.ndarray, lo: float, hi: float, tol: float
+                      lam: np.ndarray, lo: float, hi: float, tol: float,
+                      mu_guess: float | None = None
                       ) -> tuple[float, np.ndarray, bool] | None:
         """Root of q(U(mu)) = alpha with the active set of `lam` held fixed, and a KKT check.
 
-        On the active set W the QP min F + mu q is an equality-constrained one:
-        v = v_p + Z y (A_W v_p = b_W, Z a null-space basis). With H_r = Z'HZ = R'R
-        and the eigen-decomposition of R^{-T}(2 M_r'M_r)R^{-1} = V diag(l) V'
-        (q = ||c_0 + M v||^2, M = L'Gamma_T, P = L L'), y = R^{-1} V eta and
-        eta_i(mu) = -(a_i + mu b_i) / (1 + mu l_i): q(mu) is an explicit rational
+        On the active set the QP min F + mu q is equality-constrained: the
+        variables at an active bound are fixed (so is sigma_T = 0), the free ones
+        are y = y_p + Z t with Z a null-space basis of the active rows. With
+        H_r = Z'H_ff Z = C C', xi = C't and N = M_r C^{-T} (q = ||c_0 + M v||^2,
+        M = L'Gamma_T, P = L L'), the thin SVD N = U diag(s) V' (at most 12
+        singular values) makes xi(mu) explicit: along V its components are
+        -(a_i + mu b_i)/(1 + 2 mu s_i^2), elsewhere -a_i. So q(mu) is a rational
         function, as in the trust-region subproblem. Newton steps on
         psi = q^{-1/2} - alpha^{-1/2} (nearly linear) inside (lo, hi) find the root.
-        The result is then checked for the full QP's KKT conditions (primal
-        feasibility of every row, signs of the active multipliers): if they hold
-        it is the QP's solution at that mu and no QP call is needed.
+        The point is then checked against the full QP's KKT conditions (primal
+        feasibility of every constraint, signs of the active multipliers,
+        stationarity): if they hold it is the QP's solution at that mu and no
+        QP call is needed.
         Returns (mu, v, kkt_ok) or None when the reduced problem is degenerate.
         """
         p = self.problem
         nv = self._nv
         alpha = p.terminal.alpha_p
         act = np.flatnonzero(lam != 0.0)
-        act = act[(act < self._i_sigt) | (act >= nv)]  # sigma_T is fixed below
-        n_fix = nv - self._i_sigt
+        side = np.sign(lam[act])
         bound_all = np.where(lam > 0.0, bu, bl)
-        a_w = np.vstack([self._full[act], np.eye(nv)[self._i_sigt:]])
-        b_w = np.concatenate([bound_all[act], np.zeros(n_fix)])
-        u_s, s_v, vt = np.linalg.svd(a_w)
-        rank = int(np.sum(s_v > 1e-10 * max(s_v[0], 1.0)))
-        v_p = vt[:rank].T @ ((u_s[:, :rank].T @ b_w) / s_v[:rank])
-        if np.max(np.abs(a_w @ v_p - b_w)) > 1e-8 * max(1.0, float(np.max(np.abs(b_w)))):
-            return None
-        z = vt[rank:].T
-        c0 = self._l_t @ (p.phi[-p.lin.a_c.shape[0]:] @ dx0 + p.term_offsets[0])
-        if z.shape[1] == 0:
-            v = v_p
-            eta_n = None
+        is_var = act < nv
+        var_act, var_side = act[is_var], side[is_var]
+        keep_var = var_act < self._i_sigt  # sigma_T is fixed at 0 below
+        var_act, var_side = var_act[keep_var], var_side[keep_var]
+        row_act, row_side = act[~is_var] - nv, side[~is_var]
+        fixed = np.concatenate([var_act, np.arange(self._i_sigt, nv)])
+        free_mask = np.ones(nv, dtype=bool)
+        free_mask[fixed] = False
+        free = np.flatnonzero(free_mask)
+        v_base = np.zeros(nv)
+        v_base[var_act] = bound_all[var_act]
+        a_g = self._a[row_act]
+        b_g = bound_all[nv + row_act]
+        a_gf = a_g[:, free]
+        r_g = b_g - a_g @ v_base
+        if a_gf.shape[0]:
+            u_s, s_v, vt = np.linalg.svd(a_gf)
+            rank = int(np.sum(s_v > 1e-10 * max(s_v[0], 1.0)))
+            y_p = vt[:rank].T @ ((u_s[:, :rank].T @ r_g) / s_v[:rank])
+            if np.max(np.abs(a_gf @ y_p - r_g)) > 1e-8 * max(1.0, float(np.max(np.abs(r_g)))):
+                return None
+            z = vt[rank:].T
         else:
-            h_r = z.T @ self._h @ z
+            y_p = np.zeros(free.size)
+            z = np.eye(free.size)
+        v_p = v_base.copy()
+        v_p[free] += y_p
+        c0 = self._l_t @ (p.phi[-p.lin.a_c.shape[0]:] @ dx0 + p.term_offsets[0])
+        m_f = self._m_full[:, free]
+        r0 = c0 + self._m_full @ v_p
+        mu = math.sqrt(lo * hi) if lo > 0.0 else min(1.0, 1e-3 * hi)
+        if mu_guess is not None and lo < mu_guess < hi:
+            mu = mu_guess
+        v = v_p
+        if z.shape[1]:
+            h_r = z.T @ self._h[np.ix_(free, free)] @ z
             try:
-                r_chol = np.linalg.cholesky(0.5 * (h_r + h_r.T)).T  # upper: H_r = R'R
+                r_chol = np.linalg.cholesky(0.5 * (h_r + h_r.T))  # lower: H_r = C C'
             except np.linalg.LinAlgError:
                 return None
-            m_r = self._m_full @ z
-            r_inv = np.linalg.inv(r_chol)
-            bm = r_inv.T @ (2.0 * m_r.T @ m_r) @ r_inv
-            l_eig, v_eig = np.linalg.eigh(0.5 * (bm + bm.T))
-            t_map = r_inv @ v_eig
-            n_map = m_r @ t_map
-            r0 = c0 + self._m_full @ v_p
-            a_c = t_map.T @ (z.T @ (self._h @ v_p + f))
-            b_c = 2.0 * n_map.T @ r0
-            eta_n = (a_c, b_c, l_eig, r0, n_map, t_map)
-        mu = math.sqrt(lo * hi) if lo > 0.0 else min(1.0, 1e-3 * hi)
-        if eta_n is not None:
-            a_c, b_c, l_eig, r0, n_map, t_map = eta_n
+            m_r = m_f @ z
+            # N = M_r C^{-T}; in xi = C't the problem reads
+            # min 0.5 |xi|^2 + a'xi + mu |r0 + N xi|^2, a = C^{-1} Z'(grad at v_p)
+            n_mat = scipy.linalg.solve_triangular(r_chol, m_r.T, lower=True, check_finite=False).T
+            a_c = scipy.linalg.solve_triangular(
+                r_chol, z.T @ ((self._h @ v_p)[free] + f[free]), lower=True, check_finite=False)
+            u_n, sig, vt_n = np.linalg.svd(n_mat, full_matrices=False)
+            s2 = 2.0 * sig * sig  # eigenvalues of 2 N'N on its row space
+            a_par = vt_n @ a_c  # components of a on that space
+            # xi(mu) = -(I + 2 mu N'N)^{-1}(a + 2 mu N'r0); r(mu) = r0 + N xi(mu)
+            # = r0 + U diag(s) xi_par(mu): only the row-space part matters
+            b_par = 2.0 * sig * (u_n.T @ r0)
             for _ in range(50):
-                den = 1.0 + mu * l_eig
-                eta = -(a_c + mu * b_c) / den
-                r = r0 + n_map @ eta
+                den = 1.0 + mu * s2
+                xi_par = -(a_par + mu * b_par) / den
+                r = r0 + u_n @ (sig * xi_par)
                 q = float(r @ r)
                 if abs(q - alpha) <= tol:
                     break
@@ -267,8 +323,8 @@ class FastSolver:
                     lo = max(lo, mu)
                 else:
                     hi = min(hi, mu)
-                d_eta = -(b_c - l_eig * a_c) / den**2
-                slope = 2.0 * float(r @ (n_map @ d_eta))
+                d_xi = -(b_par - s2 * a_par) / den**2
+                slope = 2.0 * float(r @ (u_n @ (sig * d_xi)))
                 cand = math.nan
                 if slope < 0.0 and q > 0.0:
                     cand = mu + (1.0 / math.sqrt(q) - 1.0 / math.sqrt(alpha)) * 2.0 \
@@ -278,16 +334,25 @@ class FastSolver:
                 mu = cand
                 if hi - lo <= 1e-14 * hi:
                     break
-            eta = -(a_c + mu * b_c) / (1.0 + mu * l_eig)
-            v = v_p + z @ (t_map @ eta)
+            xi_par = -(a_par + mu * b_par) / (1.0 + mu * s2)
+            xi = -a_c + vt_n.T @ (xi_par + a_par)
+            t = scipy.linalg.solve_triangular(r_chol.T, xi, lower=False, check_finite=False)
+            v = v_p.copy()
+            v[free] += z @ t
         # KKT check of the full QP at this mu (sigma_T fixed at 0)
         res_x = c0 + self._m_full @ v
         grad = self._h @ v + f + 2.0 * mu * (self._m_full.T @ res_x)
-        lam_w = np.linalg.lstsq(a_w.T, -grad, rcond=None)[0]
-        stat_ok = np.max(np.abs(grad + a_w.T @ lam_w)) <= 1e-7 * max(1.0, float(
-            np.max(np.abs(grad))))
-        side = np.concatenate([np.sign(lam[act]), np.zeros(n_fix)])
-        dual_ok = bool(np.all(side * lam_w >= -1e-9 * max(1.0, float(np.max(np.abs(lam_w))))))
+        if a_gf.shape[0]:
+            lam_g = np.linalg.lstsq(a_gf.T, -grad[free], rcond=None)[0]
+        else:
+            lam_g = np.zeros(0)
+        stat = grad[free] + a_gf.T @ lam_g
+        stat_ok = np.max(np.abs(stat), initial=0.0) <= 1e-7 * max(
+            1.0, float(np.max(np.abs(grad))))
+        lam_b = -(grad[var_act] + a_g[:, var_act].T @ lam_g)
+        scale = max(1.0, float(np.max(np.abs(np.concatenate([lam_g, lam_b])), initial=0.0)))
+        dual_ok = bool(np.all(row_side * lam_g >= -1e-9 * scale)
+                       and np.all(var_side * lam_b >= -1e-9 * scale))
         vals = self._full @ v
         bu_f = bu.copy()
         bu_f[self._i_sigt:nv] = 0.0
@@ -326,11 +391,14 @@ class FastSolver:
         rho = p.settings.terminal_slack_penalty
         alpha = p.terminal.alpha_p
         iters = 0
+        warm = None
         if self._warm_lam is not None:
             # the previous step's active set usually still holds (closed loop)
-            red = self._reduced_root(f, bu, bl, dx0, self._warm_lam, 0.0, rho, tol)
-            if red is not None and red[2]:
-                return self._accept(red[1], self._warm_lam), iters, 0, "multiplier"
+            warm = self._reduced_root(f, bu, bl, dx0, self._warm_lam, 0.0, rho, tol,
+                                      self._warm_mu)
+            if warm is not None and warm[2]:
+                self._warm_mu = warm[0]
+                return self._accept(warm[1], self._warm_lam), iters, 0, "multiplier"
         x, lam, flag, it = self._qp_with_penalty(f, bu, bl, dx0, rho)
         iters += it
         n_qp = 1
@@ -343,12 +411,14 @@ class FastSolver:
             return x, iters, n_qp, "slack"
         lo, hi = 0.0, rho
         x_hi = x
-        h0 = float(terminal_values(p, dx0, x0[:self._nu])[0]) - alpha
-        order = [lam, lam0] if -h_rho < h0 else [lam0, lam]
-        for lam_w in order:
-            red = self._reduced_root(f, bu, bl, dx0, lam_w, lo, hi, tol)
-            if red is not None and red[2]:
-                return self._accept(red[1], lam_w), iters, n_qp, "multiplier"
+        red = warm  # its root, for the previous active set, is the first guess of mu
+        if red is None:
+            h0 = float(terminal_values(p, dx0, x0[:self._nu])[0]) - alpha
+            for lam_w in ([lam, lam0] if -h_rho < h0 else [lam0, lam]):
+                red = self._reduced_root(f, bu, bl, dx0, lam_w, lo, hi, tol)
+                if red is not None and red[2]:
+                    self._warm_mu = red[0]
+                    return self._accept(red[1], lam_w), iters, n_qp, "multiplier"
         for _ in range(40):
             mu = red[0] if red is not None else math.nan
             if not lo < mu < hi:
@@ -360,7 +430,7 @@ class FastSolver:
                 return None, iters, n_qp, f"DAQP: {DAQP_EXIT.get(flag, str(flag))}"
             h_mu = float(terminal_values(p, dx0, x_mu[:self._nu])[0]) - alpha
             if abs(h_mu) <= tol:
-                self._warm_lam = lam_mu.copy()
+                self._warm_lam, self._warm_mu = lam_mu.copy(), mu
                 return x_mu, iters, n_qp, "multiplier"
             if h_mu > 0.0:
                 lo = mu
@@ -368,8 +438,9 @@ class FastSolver:
                 hi, x_hi = mu, x_mu
             if hi - lo <= 1e-14 * hi:
                 return x_hi, iters, n_qp, "multiplier"
-            red = self._reduced_root(f, bu, bl, dx0, lam_mu, lo, hi, tol)
+            red = self._reduced_root(f, bu, bl, dx0, lam_mu, lo, hi, tol, mu)
             if red is not None and red[2]:
+                self._warm_mu = red[0]
                 return self._accept(red[1], lam_mu), iters, n_qp, "multiplier"
         return None, iters, n_qp, "multiplier search did not converge"
 

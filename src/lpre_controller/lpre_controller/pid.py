@@ -1,23 +1,32 @@
 """Decentralised PID baseline (seed paper Sec. 4.1), one loop per tracked quantity.
 
-Pairing (physical reasoning, docs/controllers.md):
-* p_CC  <- A_VGH: the GG fuel valve sets the GG flow, hence turbine power,
-  pump speeds, feed pressures and the chamber pressure;
-* MR_CC <- A_VCO: the main oxidiser valve sets the chamber oxidiser flow
-  against the chamber fuel flow;
+Pairing (physical roles, checked with the relative gain array, RGA, of the
+steady-state gains of the linearised f_s from the sections to p_CC, MR_CC,
+MR_GG and MR_PI):
+* p_CC  <- A_VGH: the GG fuel valve sets the GG flow, hence the turbine
+  power, the pump speeds and the chamber pressure;
+* MR_CC <- A_VCH: the main fuel valve sets the chamber fuel flow against
+  the oxidiser flow;
 * MR_GG <- A_VGO: the GG oxidiser valve sets the GG mixture ratio (its
   temperature);
-* MR_PI <- A_VGC: the LOX-turbine hot-gas valve shares the turbine gas
-  between the two turbopumps, i.e. the LOX against the LH2 pump flow;
-* A_VCH is held at its reference section u_r (feed-forward only).
+* MR_PI <- A_VCO: the main oxidiser valve carries most of the engine's LOX,
+  so it sets the engine's total LOX against LH2 balance;
+* A_VGC is held at its reference section u_r (feed-forward only).
+The RGA diagonal of this pairing is (0.44, 6.87, 0.45, 6.11) at p_CC = 1,
+(0.41, 6.99, 0.32, 6.42) at 0.7 and (0.48, 7.01, 0.41, 5.94) at 1.2, and the
+low-gain integral loop G diag(1/g_ii) has eigenvalues in the right half plane
+throughout (min real part 0.08): decentralised integral control is possible.
+MR_CC <- VCO and MR_PI <- VGC, tried first, give RGA elements of -22 and
+drift to saturation (docs/controllers.md).
 
 Errors are written linearly in the dimensional flows (`setpoint_rows`) so
 that they stay finite at the low flows of the start of the continuous phase.
-Each loop is a PI(D) with derivative on the filtered measurement and back-calculation anti-windup;
-its proportional gain is loop_gain / |g| with g the steady-state gain of the
-paired channel of the linearisation at the reference (sign included), so the
-loops follow the operating point. The commands are clipped to the section
-bounds and rate limits; the state constraints are unknown to it.
+Each loop is a PI(D) with derivative on the filtered measurement and
+back-calculation anti-windup; its proportional gain is loop_gain / |g| with
+g the steady-state gain of the paired channel of the linearisation at the
+reference (sign included), so the loops follow the operating point. The
+commands are clipped to the section bounds and rate limits; the state
+constraints are unknown to it.
 """
 
 from __future__ import annotations
@@ -36,10 +45,11 @@ __all__ = ["PIDController", "build_pid", "PAIRING"]
 # (loop name, index of the paired section in u)
 PAIRING: tuple[tuple[str, int], ...] = (
     ("p_CC", 2),  # A_VGH
-    ("MR_CC", 1),  # A_VCO
+    ("MR_CC", 0),  # A_VCH
     ("MR_GG", 3),  # A_VGO
-    ("MR_PI", 4),  # A_VGC
+    ("MR_PI", 1),  # A_VCO
 )
+HELD = 4  # A_VGC stays at u_r
 
 
 class PIDController(BaselineBase):

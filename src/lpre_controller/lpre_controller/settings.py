@@ -284,7 +284,7 @@ class LQRSettings(_FromDict):
 class PIDSettings(_FromDict):
     """Decentralised PID loops (baseline, Sec. 4.1); pairing in `pid.py`.
 
-    Loop order: p_CC <- VGH, MR_CC <- VCO, MR_GG <- VGO, MR_PI <- VGC. Each
+    Loop order: p_CC <- VGH, MR_CC <- VCH, MR_GG <- VGO, MR_PI <- VCO. Each
     proportional gain is `loop_gain / |g_jj|`, with g_jj the steady-state gain
     of the paired channel of the linearisation at the reference, so the gains
     follow the operating point; integral time, derivative time and the

@@ -14,7 +14,7 @@ import numpy as np
 from .mpc_problem import MPCProblem
 from .settings import N_U
 
-__all__ = ["MPCSolution", "objective", "active_set", "terminal_values"]
+__all__ = ["MPCSolution", "objective", "active_set", "constraint_margins", "terminal_values"]
 
 
 @dataclass(frozen=True)
@@ -64,49 +64,58 @@ def objective(problem: MPCProblem, dx0: np.ndarray, z0: np.ndarray, u: np.ndarra
                  + st.terminal_slack_penalty * np.sum(term_slack))
 
 
-def active_set(problem: MPCProblem, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray,
-               sol: MPCSolution, tol: float = 1e-6) -> frozenset[tuple]:
-    """Labels of the constraints active at a solution (residual within `tol`).
+def constraint_margins(problem: MPCProblem, dx0: np.ndarray, z0: np.ndarray,
+                       u_prev: np.ndarray, sol: MPCSolution) -> dict[tuple, float]:
+    """Distance of every inequality from being active at a solution (0: active).
 
-    Inputs and rates: absolute tolerance `tol`; state rows (scenario-tightened)
-    and slack bounds: `tol`; epigraph rows: scenarios whose cost is within
-    tol * max(1, |J|) of the worst; ellipsoids: within tol * alpha_P.
+    Inputs and rates in section units; state rows (scenario-tightened, with
+    their slack) in row units; slack bounds by the slack value; epigraph rows
+    by the gap of scenario i to the worst, relative to max(1, |J|); terminal
+    ellipsoids by alpha_P + slack - x'Px relative to alpha_P.
     """
     st = problem.settings
     u = sol.u
     ub = u.reshape(st.n_u, N_U)
-    out: set[tuple] = set()
+    out: dict[tuple, float] = {}
     lo1, hi1 = problem.first_move_bounds(u_prev)
     for k in range(st.n_u):
         lo = lo1 if k == 0 else problem.u_lo_dev
         hi = hi1 if k == 0 else problem.u_hi_dev
         for j in range(N_U):
-            if ub[k, j] - lo[j] <= tol:
-                out.add(("u_lo", k, j))
-            if hi[j] - ub[k, j] <= tol:
-                out.add(("u_hi", k, j))
+            out[("u_lo", k, j)] = float(ub[k, j] - lo[j])
+            out[("u_hi", k, j)] = float(hi[j] - ub[k, j])
         if k > 0:
             du = ub[k] - ub[k - 1]
             for j in range(N_U):
-                if problem.rate_step[j] - du[j] <= tol:
-                    out.add(("rate_hi", k, j))
-                if du[j] + problem.rate_step[j] <= tol:
-                    out.add(("rate_lo", k, j))
+                out[("rate_hi", k, j)] = float(problem.rate_step[j] - du[j])
+                out[("rate_lo", k, j)] = float(du[j] + problem.rate_step[j])
     res = problem.a_state @ u - problem.state_rhs(dx0) - sol.slack[problem.slack_of_row]
-    for r in np.flatnonzero(res >= -tol):
-        out.add(("state", int(r)))
-    for r in np.flatnonzero(sol.slack > tol):
-        out.add(("slack", int(r)))
+    for r, v in enumerate(res):
+        out[("state", r)] = float(-v)
+    for r, v in enumerate(sol.slack):
+        out[("slack", r)] = float(v)
     lin_i = problem.g @ u + problem.scenario_constants(dx0, z0)
     j0 = 0.5 * u @ problem.hess @ u + problem.nominal_gradient(dx0, z0) @ u
-    scale = tol * max(1.0, abs(float(j0 + np.max(lin_i))))
-    for i in np.flatnonzero(lin_i >= np.max(lin_i) - scale):
-        out.add(("epigraph", int(i)))
+    scale = max(1.0, abs(float(j0 + np.max(lin_i))))
+    for i, v in enumerate(lin_i):
+        out[("epigraph", i)] = float((np.max(lin_i) - v) / scale)
     q = terminal_values(problem, dx0, u)
-    alpha = problem.terminal.alpha_p
-    lim = alpha + sol.term_slack[problem.slack_of_term]
-    for t in np.flatnonzero(q >= lim - tol * max(alpha, 1e-12) * 1e3):
-        out.add(("terminal", int(t)))
-    for t in np.flatnonzero(sol.term_slack > tol):
-        out.add(("terminal_slack", int(t)))
-    return frozenset(out)
+    alpha = max(problem.terminal.alpha_p, 1e-300)
+    lim = problem.terminal.alpha_p + sol.term_slack[problem.slack_of_term]
+    for t, v in enumerate(q):
+        out[("terminal", t)] = float((lim[t] - v) / alpha)
+    for t, v in enumerate(sol.term_slack):
+        out[("terminal_slack", t)] = float(v / alpha)
+    return out
+
+
+def active_set(problem: MPCProblem, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray,
+               sol: MPCSolution, tol: float = 1e-6) -> frozenset[tuple]:
+    """Labels of the inequalities whose margin (`constraint_margins`) is within `tol`.
+
+    The terminal ellipsoid and its slack count as active within 1e3 tol
+    (margins relative to alpha_P, which is ~1e-5).
+    """
+    marg = constraint_margins(problem, dx0, z0, u_prev, sol)
+    return frozenset(k for k, v in marg.items()
+                     if v <= (tol * 1e3 if k[0].startswith("terminal") else tol))
