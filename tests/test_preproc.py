@@ -9,6 +9,8 @@ reason and leave the reference in force, warm and cold starts agree.
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -324,3 +326,20 @@ def test_gg_share_and_mr_pi_are_inverse():
 def test_bad_settings_are_refused(settings, match):
     with pytest.raises(SetpointError, match=match):
         PreprocSettings(**settings)
+
+
+def test_benchmark_script_rewrites_only_its_own_section(repo_root, tmp_path):
+    doc = tmp_path / "benchmarks.md"
+    doc.write_text("# Benchmarks\n\n## Plant\n\nplant figures\n\n## Preprocessor\n\nold\n\n"
+                   "## Controllers\n\ncontroller figures\n")
+    result = subprocess.run(
+        [sys.executable, "scripts/bench_preproc.py", "--repeat", "1", "--write", str(doc)],
+        cwd=repo_root, capture_output=True, text=True, timeout=300,
+    )
+    assert result.returncode == 0, result.stderr
+    text = doc.read_text()
+    assert "plant figures" in text and "controller figures" in text
+    assert "\nold\n" not in text
+    assert text.count("## Preprocessor") == 1
+    assert "| cold |" in text and "| warm |" in text
+    assert text.index("## Plant") < text.index("## Preprocessor") < text.index("## Controllers")

@@ -358,17 +358,12 @@ class Preprocessor:
         return _Solved(reference=placeholder, z=np.ones(N_Z), lam=np.zeros(N_EQ))
 
     def _nearest(self, sp: Setpoint) -> _Solved | None:
+        """The cached point closest to `sp` in setpoint space scaled by the envelope widths."""
         if not self._cache:
             return None
-        target = sp.as_array() / self.settings.envelope.widths()
-        best = min(
-            self._cache.values(),
-            key=lambda s: float(
-                np.linalg.norm(s.reference.setpoint.as_array() / self.settings.envelope.widths()
-                               - target)
-            ),
-        )
-        return best
+        keys = list(self._cache)
+        scaled = (np.array(keys) - sp.as_array()) / self.settings.envelope.widths()
+        return self._cache[keys[int(np.argmin(np.einsum("ij,ij->i", scaled, scaled)))]]
 
     def _continue(self, origin: _Solved, sp: Setpoint):
         """Follow the least-change solution (no bounds) from `origin` to `sp`.
