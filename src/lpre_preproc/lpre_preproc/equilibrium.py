@@ -136,7 +136,7 @@ class PreprocSettings:
             raise SetpointError(f"start must be a StartMode, got {self.start!r}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Reference:
     """A full-state equilibrium reference of f_c and how it was obtained.
 
@@ -202,7 +202,7 @@ def equilibrium_residuals(model: NLSS, x, u, setpoint: Setpoint) -> np.ndarray:
     return np.concatenate([dx, rest])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Reached:
     """The last point a failed continuation solved: its setpoint and unknowns."""
 
@@ -211,7 +211,7 @@ class _Reached:
     within_stroke: Setpoint | None  # the last point on the way with every section in bounds
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Solved:
     """A solved point as the cache keeps it: reference and continuation state."""
 
@@ -303,7 +303,7 @@ class Preprocessor:
         if path is None:
             raise InfeasibleSetpoint(self._no_equilibrium_reason(sp, reached))
         warm = origin.reference.setpoint != NOMINAL_SETPOINT
-        free = path
+        free = path  # the least-change point without bounds: what the cache continues from
         bounded, active, its = self._apply_bounds(sp, fixed, free)
         iterations += its
         z = bounded.z

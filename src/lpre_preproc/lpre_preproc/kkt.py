@@ -125,7 +125,7 @@ class NewtonSettings:
     min_step: float = 1.0 / 64.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class NewtonResult:
     """Outcome of one KKT Newton solve at fixed setpoint flows."""
 
