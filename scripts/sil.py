@@ -127,7 +127,7 @@ def main(argv=None) -> int:
             graph.start("conversion", ["-m", "lpre_plant.conversion_node"], {})
             graph.start("actuator", ["-m", "lpre_plant.actuator_node"], run)
             graph.start("plant", ["-m", "lpre_plant.plant_node"],
-                        {**run, "ready_state_subscribers": 2 if args.no_record else 3})
+                        {**run, "ready_state_subscribers": 1 if args.no_record else 2})
             plant = graph.procs["plant"]
             (out / "pids.json").write_text(
                 json.dumps({name: p.pid for name, p in graph.procs.items()}, indent=1))
@@ -153,7 +153,12 @@ def main(argv=None) -> int:
         if rep.returncode != 0:
             print("sil: report failed", file=sys.stderr)
             return 1
-    print(f"sil: recording {bag}; KPIs {out / 'kpis.json'}; plots {out}/*.png", flush=True)
+    if args.no_record:
+        print(f"sil: done (not recorded); logs in {out}/logs/", flush=True)
+    elif args.no_report:
+        print(f"sil: recording {bag}; logs in {out}/logs/", flush=True)
+    else:
+        print(f"sil: recording {bag}; KPIs {out / 'kpis.json'}; plots {out}/*.png", flush=True)
     return 0
 
 

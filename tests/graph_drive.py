@@ -77,7 +77,7 @@ def drive_plant(node, out: list, open_rad: float) -> None:
     done = {"k": -1}
     node.create_subscription(Clock, itf.TOPIC_CLOCK, lambda m: None, 10)
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and (state.t is None or state.t < 1.8 - 1e-9):
+    while time.monotonic() < deadline and (not out or out[-1][0] < 1.8 - 1e-9):
         rclpy.spin_once(node, timeout_sec=0.01)
         if state.t is not None:
             k = CFG.tick_index(state.t)

@@ -37,8 +37,8 @@ def start_graph(start, env, tmp: Path, seed: int, controller: str = "mpc"):
     start(["-m", "lpre_controller.controller_node", *params(controller=controller, **run)], env)
     start(["-m", "lpre_plant.conversion_node"], env)
     start(["-m", "lpre_plant.actuator_node", *params(**run)], env)
-    # subscribers of /lpre/state: actuator, controller, probe
-    plant = start(["-m", "lpre_plant.plant_node", *params(ready_state_subscribers=3, **run)], env)
+    # subscribers of /lpre/state: controller, probe
+    plant = start(["-m", "lpre_plant.plant_node", *params(ready_state_subscribers=2, **run)], env)
     return plant, probe, probe_out
 
 

@@ -65,10 +65,11 @@ class ControllerNode(Node):
 
     def __init__(self) -> None:
         super().__init__("lpre_controller")
-        use_sim_time(self)
         self.config = declare_run_config(self)
         self.kind = str(self.declare_parameter("controller", "mpc").value)
         self.mode = str(self.declare_parameter("mode", "lockstep").value)
+        if self.mode == "realtime":  # lockstep answers the state's own stamp
+            use_sim_time(self)
         self.watchdog = ClockWatchdog(
             self, float(self.declare_parameter("clock_timeout_s", 1.0).value))
         defaults = default_settings(self.kind)
@@ -173,7 +174,7 @@ def main(args=None) -> None:
             ex.spin_once(timeout_sec=0.1)
         if node.watchdog.stalled():
             node.get_logger().info(
-                f"/clock stopped at t = {node.watchdog.sim_time:.3f} s (plant gone); "
+                "the plant has left the graph (no /clock publisher); "
                 f"stopping after {node.steps} steps, {node.deadline_misses} deadline miss(es)")
     except KeyboardInterrupt:
         pass

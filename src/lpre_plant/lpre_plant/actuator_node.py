@@ -46,7 +46,8 @@ class ActuatorNode(Node):
         self.servo, self.cmd = servo_at_start(self.config)
         self.pub = vector_publisher(self, itf.TOPIC_ANGLES)
         self.cmd_in = VectorInput(self, itf.TOPIC_ANGLES_CMD, self.on_command)
-        self.state_in = VectorInput(self, itf.TOPIC_STATE, self.on_state)
+        if self.mode == "realtime":  # lockstep needs no state: the commands drive it
+            self.state_in = VectorInput(self, itf.TOPIC_STATE, self.on_state)
         self.ticks = 0
 
     def on_command(self, t: float, alpha_cmd) -> None:
@@ -82,7 +83,7 @@ def main(args=None) -> None:
             ex.spin_once(timeout_sec=0.1)
         if node.watchdog.stalled():
             node.get_logger().info(
-                f"/clock stopped at t = {node.watchdog.sim_time:.3f} s (plant gone); "
+                "the plant has left the graph (no /clock publisher); "
                 f"stopping after {node.ticks} ticks")
     except KeyboardInterrupt:
         pass

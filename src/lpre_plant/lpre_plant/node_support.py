@@ -11,9 +11,9 @@ import time
 from collections.abc import Callable, Sequence
 
 import numpy as np
+import rclpy.clock
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from . import interfaces as itf
@@ -75,33 +75,30 @@ def declare_run_config(node: Node) -> RunConfig:
 
 
 class ClockWatchdog:
-    """Follows /clock so a node can stop cleanly once the plant is gone.
+    """Tells a node when the plant is gone, so it can stop cleanly.
 
-    `stalled()` is true when, after the clock first moved, it has not moved for
-    timeout_s of wall time and nobody publishes /clock any more, or it has not
-    moved for give_up_s whatever the graph says (a lockstep pause for a slow
-    solve is not a stall).
+    It does not listen to /clock (a callback per tick in every process would
+    cost the lockstep graph its speed): a wall-clock timer checks the graph.
+    `stalled()` is true once somebody has published /clock and nobody has
+    for timeout_s. A node killed outright stays in the graph until DDS notices
+    (its lease); the launcher stops the graph at once in that case.
     """
 
-    def __init__(self, node: Node, timeout_s: float, give_up_s: float = 60.0) -> None:
+    def __init__(self, node: Node, timeout_s: float, period_s: float = 0.1) -> None:
         self.node = node
-        self.timeout_s, self.give_up_s = timeout_s, give_up_s
-        self.last_wall: float | None = None
-        self.sim_time: float | None = None
-        node.create_subscription(Clock, itf.TOPIC_CLOCK, self._on_clock,
-                                 itf.qos_for(itf.TOPIC_CLOCK).to_rclpy())
+        self.timeout_s = timeout_s
+        self.seen = False
+        self.gone_since: float | None = None
+        node.create_timer(period_s, self._on_check, clock=rclpy.clock.Clock())
 
-    def _on_clock(self, msg: Clock) -> None:
-        self.sim_time = msg.clock.sec + 1e-9 * msg.clock.nanosec
-        self.last_wall = time.monotonic()
+    def _on_check(self) -> None:
+        if self.node.count_publishers(itf.TOPIC_CLOCK) > 0:
+            self.seen, self.gone_since = True, None
+        elif self.seen and self.gone_since is None:
+            self.gone_since = time.monotonic()
 
     def stalled(self) -> bool:
-        if self.last_wall is None:
-            return False
-        quiet = time.monotonic() - self.last_wall
-        if quiet > self.give_up_s:
-            return True
-        return quiet > self.timeout_s and self.node.count_publishers(itf.TOPIC_CLOCK) == 0
+        return self.gone_since is not None and time.monotonic() - self.gone_since > self.timeout_s
 
 
 def use_sim_time(node: Node) -> None:

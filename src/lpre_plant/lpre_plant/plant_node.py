@@ -47,7 +47,7 @@ class PlantNode(Node):
             raise ValueError(f"parameter mode must be 'lockstep' or 'realtime', got {self.mode!r}")
         self.input_timeout_s = float(self.declare_parameter("input_timeout_s", 30.0).value)
         self.ready_timeout_s = float(self.declare_parameter("ready_timeout_s", 30.0).value)
-        self.state_subscribers = int(self.declare_parameter("ready_state_subscribers", 2).value)
+        self.state_subscribers = int(self.declare_parameter("ready_state_subscribers", 1).value)
         self.realtime_factor = float(self.declare_parameter("realtime_factor", 1.0).value)
         self.plant, servo = plant_at_start(self.config)
         self.pub_clock = self.create_publisher(Clock, itf.TOPIC_CLOCK,
@@ -73,8 +73,8 @@ class PlantNode(Node):
         return True
 
     def wait_until_ready(self) -> bool:
-        """Wait until the actuator and the controller listen to /lpre/state and
-        somebody publishes /lpre/valve_angles."""
+        """Wait until the controller (and the recorder, when counted) listen to
+        /lpre/state and the actuator publishes /lpre/valve_angles."""
         ok = self._spin_until(
             lambda: self.pub_state.get_subscription_count() >= self.state_subscribers
             and self.count_publishers(itf.TOPIC_ANGLES) >= 1, self.ready_timeout_s)

@@ -65,8 +65,10 @@ def safe_ratio(num, den, eps):
     """num+ / sqrt(den+^2 + eps^2): a mixture ratio that is finite at zero flows.
 
     Both flows are first made non-negative smoothly, so a back-flow transient
-    cannot produce a negative ratio; the denominator never reaches zero, and
-    at nominal flows the relative error is eps^2 / (2 den^2), far below 1e-12.
+    cannot produce a negative ratio; the denominator never reaches zero. At
+    nominal flows the relative error is about eps^2 / (2 den^2): 4e-10 for
+    MR_CC, 1.4e-8 for MR_GG (5.9 kg/s) with eps = 1e-3 kg/s; the calibration
+    evaluates these same expressions, so the nominal point balances exactly.
     """
     d = smooth_pos(den, eps)
     return smooth_pos(num, eps) / ca.sqrt(d * d + eps * eps)
