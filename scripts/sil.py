@@ -25,6 +25,8 @@ import sys
 import time
 from pathlib import Path
 
+from lpre_controller.registry import tuning_file
+
 ROOT = Path(__file__).resolve().parent.parent
 POINTS = {
     "nominal": (1.0, 5.25, 6.0, 1.0),
@@ -68,8 +70,11 @@ class Graph:
         self.procs: dict[str, subprocess.Popen] = {}
         logs.mkdir(parents=True, exist_ok=True)
 
-    def start(self, name: str, module_or_script: list[str], params: dict[str, object]) -> None:
+    def start(self, name: str, module_or_script: list[str], params: dict[str, object],
+              params_file: Path | None = None) -> None:
         ros = ["--ros-args"]
+        if params_file is not None:
+            ros += ["--params-file", str(params_file)]
         for k, v in params.items():
             ros += ["-p", f"{k}:={json.dumps(v) if isinstance(v, list | tuple) else v}"]
         cmd = [sys.executable, *module_or_script, *ros]
@@ -123,7 +128,7 @@ def main(argv=None) -> int:
             graph.start("preproc", ["-m", "lpre_preproc.preproc_node"],
                         {"setpoint": list(setpoint)})
             graph.start("controller", ["-m", "lpre_controller.controller_node"],
-                        {**run, "controller": args.controller})
+                        {**run, "controller": args.controller}, params_file=tuning_file())
             graph.start("conversion", ["-m", "lpre_plant.conversion_node"], {})
             graph.start("actuator", ["-m", "lpre_plant.actuator_node"], run)
             graph.start("plant", ["-m", "lpre_plant.plant_node"],

@@ -12,8 +12,9 @@ stamped with the state's time.
 A new reference re-linearises the controller (reset keeps the last command
 as u_prev, so the rate limits hold across the switch). On a solver failure
 the controller holds its last command and says so in the status.
-Tuning: parameters `<controller>.<field>` (e.g. `mpc.q_diag`), loadable
-from --params-file YAML (src/lpre_controller/config/).
+Tuning: parameters `<controller>.<field>` (e.g. `mpc.q_diag`); their
+defaults are the package's config/controller.yaml, and --params-file loads
+another file of the same form.
 
 Run: python -m lpre_controller.controller_node --ros-args -p controller:=mpc
 """
@@ -46,7 +47,7 @@ from lpre_plant.parameters import build_engine
 from lpre_plant.scenario import initial_command_sections
 
 from .errors import ControllerError
-from .registry import build_controller, default_settings
+from .registry import build_controller, load_tuning, settings_class
 
 __all__ = ["ControllerNode", "main"]
 
@@ -72,7 +73,7 @@ class ControllerNode(Node):
             use_sim_time(self)
         self.watchdog = ClockWatchdog(
             self, float(self.declare_parameter("clock_timeout_s", 1.0).value))
-        defaults = default_settings(self.kind)
+        defaults = settings_class(self.kind).from_dict(load_tuning(self.kind))
         values = {}
         for f in dataclasses.fields(defaults):
             default = getattr(defaults, f.name)

@@ -1,8 +1,10 @@
 """The controllers by name: a registry keyed by an enum, not an if-chain.
 
 `build_controller(kind, settings=None)` returns a ready controller (MPC, PID,
-LQR or open loop) on the simplified model f_s of the nominal engine; the
-node, the in-process runner and the scripts all build controllers here.
+LQR or open loop) on the simplified model f_s of the nominal engine, tuned
+by the package's config/controller.yaml (the same file the controller node
+loads with --params-file); the node, the in-process runner and the scripts
+all build controllers here.
 """
 
 from __future__ import annotations
@@ -11,11 +13,16 @@ import importlib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import StrEnum
+from importlib import resources
+from pathlib import Path
 from typing import Any
+
+import yaml
 
 from .errors import ControllerError
 
-__all__ = ["ControllerKind", "build_controller", "settings_class", "default_settings"]
+__all__ = ["ControllerKind", "build_controller", "settings_class", "default_settings",
+           "tuning_file", "load_tuning"]
 
 
 class ControllerKind(StrEnum):
@@ -64,13 +71,33 @@ def default_settings(kind: str | ControllerKind) -> Any:
     return settings_class(kind)()
 
 
+def tuning_file() -> Path:
+    """The package's controller.yaml (ROS parameter file of the controller node)."""
+    return Path(str(resources.files("lpre_controller") / "config" / "controller.yaml"))
+
+
+def load_tuning(kind: str | ControllerKind, path: str | Path | None = None) -> dict[str, Any]:
+    """The `kind` section of a controller parameter file (the package's by default)."""
+    k = _kind(kind)
+    p = tuning_file() if path is None else Path(path)
+    try:
+        doc = yaml.safe_load(p.read_text())
+        section = doc["lpre_controller"]["ros__parameters"].get(k.value, {})
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError) as err:
+        raise ControllerError(f"cannot read the {k.value} tuning from {p}: {err}") from err
+    if not isinstance(section, dict):
+        raise ControllerError(f"{p}: section {k.value} must be a mapping")
+    return dict(section)
+
+
 def build_controller(kind: str | ControllerKind, settings: Any | Mapping[str, Any] | None = None,
                      model: Any | None = None) -> Any:
-    """A ready controller of `kind` (settings object, dict of overrides, or defaults)."""
+    """A ready controller of `kind`: settings object, dict of fields, or (None) the
+    package's tuning file."""
     entry = _REGISTRY[_kind(kind)]
     cls = _load(entry.settings)
     if settings is None:
-        settings = cls()
+        settings = cls.from_dict(load_tuning(kind))
     elif isinstance(settings, Mapping):
         settings = cls.from_dict(dict(settings))
     if model is None:

@@ -1,0 +1,47 @@
+# Tuning of the four controllers: the single source of their numbers.
+# Read by the controller node (--params-file, scripts/sil.py passes it) and by
+# lpre_controller.registry.build_controller for in-process runs, campaigns and
+# tests. Keys are the fields of lpre_controller.settings (units in the names;
+# non-dimensional otherwise). The MPC weights q_diag, r_diag and k_i_diag_1_s
+# are written here by scripts/tune_mpc.py (Gaussian-process optimisation of
+# closed-loop KPIs); the rest are the settings' documented defaults.
+lpre_controller:
+  ros__parameters:
+    controller: mpc
+    mpc:
+      dt_s: 0.01
+      n_p: 10
+      n_u: 5
+      q_diag: [1.0, 1.0, 20.0, 1.0, 0.1, 0.1, 0.1, 5.0, 5.0, 5.0, 5.0, 0.1]
+      r_diag: [1.0, 1.0, 1.0, 1.0, 1.0]
+      s_diag: [1.0, 0.1, 0.1, 0.1, 0.1]
+      k_i_diag_1_s: [300.0, 300.0, 300.0, 300.0, 300.0]
+      kappa_fraction: 0.5
+      n_scenarios: 3
+      disturbance_modulus: 0.1
+      disturbance_profile: initial
+      mirror_scenarios: true
+      terminal_scope: nominal
+      slack_granularity: family
+      state_slack_penalty: 1000.0
+      terminal_slack_penalty: 1000.0
+      solver: daqp
+      ipopt_tol: 1.0e-12
+      ipopt_max_iter: 1000
+      ellipsoid_tol: 1.0e-08
+      max_cuts: 30
+      daqp_primal_tol: 1.0e-09
+    pid:
+      dt_s: 0.01
+      loop_gain: [0.3, 0.3, 0.3, 0.3]
+      ti_s: [0.08, 0.08, 0.08, 0.08]
+      td_s: [0.0, 0.0, 0.0, 0.0]
+      derivative_filter_s: 0.02
+      antiwindup_s: 0.05
+    lqr:
+      dt_s: 0.01
+      q_diag: [1.0, 1.0, 20.0, 1.0, 0.1, 0.1, 0.1, 5.0, 5.0, 5.0, 5.0, 0.1]
+      r_diag: [1.0, 1.0, 1.0, 1.0, 1.0]
+      s_diag: [100.0, 100.0, 100.0, 100.0]
+      k_i_diag_1_s: [5.0, 5.0, 5.0, 5.0]
+    ol: {dt_s: 0.01, rate_limited: true}

@@ -1,0 +1,55 @@
+"""The controller registry and its tuning file."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from lpre_controller.errors import ControllerError
+from lpre_controller.registry import (
+    ControllerKind,
+    build_controller,
+    load_tuning,
+    settings_class,
+    tuning_file,
+)
+
+
+@pytest.mark.parametrize("kind", [k.value for k in ControllerKind])
+def test_every_controller_builds_from_the_tuning_file_and_steps(kind):
+    tuning = load_tuning(kind)
+    settings = settings_class(kind).from_dict(tuning)
+    names = {f.name for f in dataclasses.fields(settings)}
+    assert set(tuning) <= names  # no unknown key in the file
+    ctrl = build_controller(kind)
+    ctrl.reset(np.ones(12), np.ones(5), np.ones(5))
+    u, status = ctrl.step(np.ones(12), 1.5)
+    assert u.shape == (5,) and np.all(np.isfinite(u))
+    assert np.allclose(u, 1.0, atol=1e-6)  # at the reference it holds the reference
+    assert status.solve_time_ms >= 0.0
+
+
+def test_tuning_file_is_the_one_the_package_ships():
+    assert tuning_file().is_file()
+    assert tuning_file().name == "controller.yaml"
+
+
+@pytest.mark.parametrize(
+    "kind, content, match",
+    [
+        ("fuzzy", None, "unknown controller 'fuzzy'"),
+        ("mpc", "lpre_controller: [1, 2", "cannot read the mpc tuning"),
+        ("mpc", "other_node:\n  ros__parameters: {}\n", "cannot read the mpc tuning"),
+        ("pid", "lpre_controller:\n  ros__parameters:\n    pid: 3\n", "must be a mapping"),
+    ],
+    ids=["unknown-kind", "bad-yaml", "wrong-node", "not-a-mapping"],
+)
+def test_bad_tuning_input_is_refused(tmp_path, kind, content, match):
+    path = None
+    if content is not None:
+        path = tmp_path / "t.yaml"
+        path.write_text(content)
+    with pytest.raises(ControllerError, match=match):
+        load_tuning(kind, path)
