@@ -42,6 +42,11 @@ class ClosedLoopRun:
     outputs: np.ndarray
     wall_s: float
 
+    @property
+    def u_samples(self) -> np.ndarray:
+        """Sections in force at each sample time t (the last tick's held at t_end)."""
+        return np.vstack([self.u, self.u[-1:]])
+
 
 def run_closed_loop(controller: Controller, x_r, u_r, config: RunConfig | None = None
                     ) -> ClosedLoopRun:

@@ -1,0 +1,117 @@
+#!/usr/bin/env python3
+"""Tune the MPC weights Q, R and the integral gain K_I off line (seed paper Sec. 3.2).
+
+The paper chose the diagonals of Q and R (and K_I) by Kriging-based black-box
+optimisation of closed-loop static error and overshoot. Here a Gaussian-process
+optimiser (scikit-optimize gp_minimize, expected improvement) searches a few
+log-scale multipliers of the default diagonals; each evaluation runs the
+in-process closed loop at the nominal, minimum and maximum points and scores
+
+    J = sum over points of [ static errors (p_CC + the three MRs, %)
+                             + 0.2 * overshoot (%)
+                             + 10 * (constraint verification time - 1.9 s)+ ]
+
+(a run that never verifies its constraints scores as 1.1 s late). The best
+multipliers are written into the mpc section of config/controller.yaml with
+--write. Usage: scripts/tune_mpc.py [--calls N] [--seed S] [--write]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import time
+
+import numpy as np
+
+from lpre_controller.closed_loop import run_closed_loop
+from lpre_controller.registry import build_controller, load_tuning, tuning_file
+from lpre_plant.kpis import compute_kpis
+from lpre_plant.scenario import RunConfig
+from lpre_preproc.equilibrium import build_preprocessor
+
+POINTS = {"nominal": (1.0, 5.25, 6.0, 1.0), "minimum": (0.7, 5.25, 6.0, 1.0),
+          "maximum": (1.2, 5.25, 6.0, 1.0)}
+# Search space: log10 multipliers of (Q pressures/speeds, Q flows, R, K_I).
+SPACE = [(-1.5, 1.5), (-1.5, 1.5), (-1.5, 1.5), (-1.0, 1.0)]
+FLOW_IDX = [6, 7, 8, 9, 10, 11]
+TARGET_S = 1.9
+
+
+def settings_for(base: dict, z) -> dict:
+    s = dict(base)
+    q = np.array(base["q_diag"], dtype=float)
+    other = [i for i in range(12) if i not in FLOW_IDX]
+    q[other] *= 10.0 ** z[0]
+    q[FLOW_IDX] *= 10.0 ** z[1]
+    s["q_diag"] = [float(v) for v in q]
+    s["r_diag"] = [float(v) * 10.0 ** z[2] for v in base["r_diag"]]
+    s["k_i_diag_1_s"] = [float(v) * 10.0 ** z[3] for v in base["k_i_diag_1_s"]]
+    return s
+
+
+def score(settings: dict, refs: dict, scaling) -> tuple[float, dict]:
+    total, parts = 0.0, {}
+    for name, ref in refs.items():
+        run = run_closed_loop(build_controller("mpc", settings), ref.x_r, ref.u_r, RunConfig())
+        k = compute_kpis(run.t, run.x, run.u_samples, scaling, POINTS[name]).as_dict()
+        static = sum(k["static_error_pct"].values())
+        over = k["overshoot_pct"] or 0.0
+        ver = k["constraints_verified_s"]
+        late = 1.1 if ver is None else max(0.0, ver - TARGET_S)
+        j = static + 0.2 * over + 10.0 * late
+        parts[name] = {"static_sum_pct": static, "overshoot_pct": over, "verified_s": ver}
+        total += j
+    return total, parts
+
+
+def write_tuning(settings: dict) -> None:
+    """Replace the three tuned lines of the mpc section, keeping the file's comments."""
+    path = tuning_file()
+    text = path.read_text()
+    head, sep, rest = text.partition("    mpc:\n")
+    section, nxt, tail = rest.partition("\n    pid:")
+    for key in ("q_diag", "r_diag", "k_i_diag_1_s"):
+        vals = ", ".join(f"{v:.6g}" for v in settings[key])
+        section = re.sub(rf"(\n      {key}: )\[[^\]]*\]", rf"\g<1>[{vals}]", "\n" + section)[1:]
+    path.write_text(head + sep + section + nxt + tail)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--calls", type=int, default=30, help="closed-loop evaluations")
+    ap.add_argument("--seed", type=int, default=0, help="optimiser seed")
+    ap.add_argument("--write", action="store_true", help="write the best into controller.yaml")
+    args = ap.parse_args()
+    from skopt import gp_minimize
+
+    pre = build_preprocessor()
+    refs = {n: pre.solve(sp) for n, sp in POINTS.items()}
+    scaling = pre.model.scaling
+    base = load_tuning("mpc")
+    t0 = time.perf_counter()
+    history = []
+
+    def objective(z):
+        j, parts = score(settings_for(base, z), refs, scaling)
+        history.append((list(map(float, z)), j, parts))
+        print(f"{len(history):3d}  z = {np.round(z, 3)}  J = {j:.4f}", flush=True)
+        return j if math.isfinite(j) else 1e6
+
+    baseline = objective([0.0, 0.0, 0.0, 0.0])
+    res = gp_minimize(objective, SPACE, n_calls=args.calls, n_initial_points=8,
+                      x0=[[0.0, 0.0, 0.0, 0.0]], y0=[baseline], acq_func="EI",
+                      random_state=args.seed)
+    best = settings_for(base, res.x)
+    print(f"\nbest J = {res.fun:.4f} (defaults: {baseline:.4f}) at log10 multipliers "
+          f"{np.round(res.x, 3)}, {time.perf_counter() - t0:.0f} s")
+    print(json.dumps({k: best[k] for k in ("q_diag", "r_diag", "k_i_diag_1_s")}, indent=1))
+    if args.write and res.fun < baseline:
+        write_tuning(best)
+        print(f"wrote {tuning_file()}")
+
+
+if __name__ == "__main__":
+    main()
