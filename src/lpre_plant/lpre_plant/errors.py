@@ -4,7 +4,7 @@ Each class subclasses the builtin a caller would catch anyway, so code that
 does not know this module still handles the error sensibly.
 """
 
-__all__ = ["MessageError", "ModelError", "SolverError"]
+__all__ = ["MessageError", "ModelError", "RecordingError", "SolverError"]
 
 
 class MessageError(ValueError):
@@ -33,3 +33,12 @@ class KpiError(ValueError):
 
 
 __all__ += ["KpiError"]
+
+
+class RecordingError(RuntimeError):
+    """A recording cannot be written, read, recovered or replayed as asked.
+
+    Raised for an output that exists already, a missing message definition, a
+    file that is not a rosbag2-style MCAP, a truncated file read without
+    ``allow_truncated``, or a topic that the recording does not hold.
+    """
