@@ -1,0 +1,92 @@
+#!/usr/bin/env python3
+"""Record the bench's topics to one rosbag2-style MCAP file until Ctrl-C / SIGTERM.
+
+    scripts/record.py -o runs/x/run.mcap [--topics /clock /lpre/state ...]
+                      [--chunk-size BYTES] [--flush-period-s S] [--overwrite]
+                      [--params-file rec.yaml] [--domain N] [--ros-args ...]
+
+A thin wrapper of `lpre_plant.recorder` (parameters ``output``, ``topics``,
+``chunk_size``, ``flush_period_s``, ``history_depth``, ``overwrite``): the
+options here override the parameters file, and anything from ``--ros-args``
+on goes to rclpy unchanged. Discovery stays on this host unless
+ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise; ``--domain`` sets ROS_DOMAIN_ID.
+Exit status 0 when the file was finalised, 1 on an error, 2 on bad usage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Callable, Sequence
+
+
+def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """(own arguments, ``--ros-args ...`` and what follows)."""
+    argv = list(argv)
+    if "--ros-args" in argv:
+        at = argv.index("--ros-args")
+        return argv[:at], argv[at:]
+    return argv, []
+
+
+def ros_invocation(
+    pairs: Sequence[tuple[str, object]], params_file: str | None, ros_args: list[str]
+) -> tuple[dict[str, object], list[str]]:
+    """(parameter overrides from the options given, rclpy arguments with the params file)."""
+    overrides = {name: value for name, value in pairs if value is not None}
+    if params_file:
+        ros_args = ["--ros-args", "--params-file", params_file, *ros_args[1:]]
+    return overrides, ros_args
+
+
+def parse_args(argv: Sequence[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0],
+        epilog="Topics: /clock and every /lpre/* vector topic by default.",
+    )
+    parser.add_argument("-o", "--output", help="the .mcap file to write")
+    parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="topics to record")
+    parser.add_argument("--chunk-size", type=int, metavar="BYTES", help="MCAP chunk size")
+    parser.add_argument(
+        "--flush-period-s", type=float, metavar="S", help="wall time between flushes (0: none)"
+    )
+    parser.add_argument("--history-depth", type=int, metavar="N", help="subscription depth")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    parser.add_argument("--params-file", metavar="YAML", help="ROS 2 parameters file")
+    parser.add_argument("--domain", type=int, metavar="N", help="ROS_DOMAIN_ID to use")
+    return parser.parse_args(argv)
+
+
+def command_line(
+    argv: Sequence[str] | None, parse: Callable[[Sequence[str]], argparse.Namespace]
+) -> tuple[argparse.Namespace, list[str]]:
+    """Parse the own options with ``parse``, keep ``--ros-args ...`` for rclpy, and set
+    the environment rclpy reads: ``--domain``, localhost-only discovery by default."""
+    own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
+    args = parse(own)
+    if args.domain is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(args.domain)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return args, ros_args
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args, ros_args = command_line(argv, parse_args)
+    pairs = [
+        ("output", args.output),
+        ("topics", args.topics),
+        ("chunk_size", args.chunk_size),
+        ("flush_period_s", args.flush_period_s),
+        ("history_depth", args.history_depth),
+        ("overwrite", args.overwrite or None),
+    ]
+    overrides, ros_args = ros_invocation(pairs, args.params_file, ros_args)
+
+    from lpre_plant import recorder  # after the environment is set: rclpy reads it
+
+    return recorder.run(overrides, ros_args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
