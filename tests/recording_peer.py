@@ -1,0 +1,238 @@
+"""Publisher and listener processes for the recording tests.
+
+    python tests/recording_peer.py pub --ticks N [--subscribers 1] [--exit-when-done]
+    python tests/recording_peer.py sub [--topics T ...]
+
+``pub`` publishes the latched /lpre/reference once at start, waits until its
+publishers of the ``--match`` topics (default: all but the reference) have
+``--subscribers`` subscriptions each and ``--settle-s`` more, then publishes
+``--ticks`` lockstep-like ticks: /clock, /lpre/state and /lpre/outputs every
+tick, /lpre/valve_sections_cmd every 10th, with the values of
+`expected_values`, one tick every ``--period-s`` of wall time (a burst of 3
+or 4 messages, as a lockstep plant sends), then waits until the subscribers
+have acknowledged everything. It prints
+``ready``, ``done`` (with the counts per topic) and, unless
+``--exit-when-done``, stays alive (holding the latched reference) until
+SIGINT/SIGTERM.
+
+``sub`` prints ``ready`` once subscribed and a ``msg`` line per message:
+topic, ``t`` (data[0] or the clock value), the vector values and the
+monotonic arrival time ``wall``; ``done`` with the count when stopped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from collections.abc import Sequence
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray
+
+from lpre_plant import interfaces as itf
+
+T0_S = 1.5
+TICK_S = 0.001
+SECTIONS_EVERY = 10
+REFERENCE_T_S = 1.25
+STREAM_TOPICS = (itf.TOPIC_STATE, itf.TOPIC_OUTPUTS, itf.TOPIC_SECTIONS_CMD)
+_TOPIC_OFFSET = {topic: 10.0 * i for i, topic in enumerate(itf.VECTOR_TOPICS)}
+
+
+def tick_time(k: int) -> float:
+    """Simulation time of tick ``k`` [s]."""
+    return T0_S + k * TICK_S
+
+
+def expected_values(topic: str, t: float) -> np.ndarray:
+    """What the publisher sends on vector ``topic`` at simulation time ``t``."""
+    size = len(itf.VECTOR_TOPICS[topic].names)
+    return _TOPIC_OFFSET[topic] + t + 0.25 * np.arange(size)
+
+
+def expected_counts(ticks: int) -> dict[str, int]:
+    """Messages per topic that ``pub --ticks ticks`` sends."""
+    return {
+        itf.TOPIC_CLOCK: ticks,
+        itf.TOPIC_REFERENCE: 1,
+        itf.TOPIC_STATE: ticks,
+        itf.TOPIC_OUTPUTS: ticks,
+        itf.TOPIC_SECTIONS_CMD: len(range(0, ticks, SECTIONS_EVERY)),
+    }
+
+
+def clock_message(t: float) -> Clock:
+    ns = round(t * 1e9)
+    return Clock(clock=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000))
+
+
+def emit(event: str, **fields: object) -> None:
+    print(json.dumps({"event": event, **fields}), flush=True)
+
+
+class Stopper:
+    """Turns SIGINT/SIGTERM into a flag."""
+
+    def __init__(self) -> None:
+        self.asked = False
+        signal.signal(signal.SIGINT, self.on_signal)
+        signal.signal(signal.SIGTERM, self.on_signal)
+
+    def on_signal(self, signum: int, frame: object) -> None:
+        self.asked = True
+
+
+class Talker(Node):
+    def __init__(self) -> None:
+        super().__init__("recording_peer_talker")
+        self.pubs = {
+            topic: self.create_publisher(Float64MultiArray, topic, itf.qos_for(topic).to_rclpy())
+            for topic in (itf.TOPIC_REFERENCE, *STREAM_TOPICS)
+        }
+        self.clock_pub = self.create_publisher(
+            Clock, itf.TOPIC_CLOCK, itf.qos_for(itf.TOPIC_CLOCK).to_rclpy()
+        )
+        self.sent = dict.fromkeys([itf.TOPIC_CLOCK, *self.pubs], 0)
+
+    def send(self, topic: str, t: float) -> None:
+        names = itf.VECTOR_TOPICS[topic].names
+        self.pubs[topic].publish(itf.pack(t, expected_values(topic, t), names))
+        self.sent[topic] += 1
+
+    def tick(self, k: int) -> None:
+        t = tick_time(k)
+        self.clock_pub.publish(clock_message(t))
+        self.sent[itf.TOPIC_CLOCK] += 1
+        self.send(itf.TOPIC_STATE, t)
+        self.send(itf.TOPIC_OUTPUTS, t)
+        if k % SECTIONS_EVERY == 0:
+            self.send(itf.TOPIC_SECTIONS_CMD, t)
+
+    def matched(self, subscribers: int, topics: Sequence[str]) -> bool:
+        publishers = [self.clock_pub if t == itf.TOPIC_CLOCK else self.pubs[t] for t in topics]
+        return all(p.get_subscription_count() >= subscribers for p in publishers)
+
+    def wait_acked(self, timeout_s: float = 10.0) -> None:
+        """Until every subscriber acknowledged everything (all publishers at once)."""
+        pending = [self.clock_pub, *self.pubs.values()]
+        deadline = time.monotonic() + timeout_s
+        while pending and time.monotonic() < deadline:
+            pending = [p for p in pending if not p.wait_for_all_acked(Duration(seconds=0.002))]
+
+
+class Listener(Node):
+    def __init__(self, topics: Sequence[str]) -> None:
+        super().__init__("recording_peer_listener")
+        self.received = 0
+        for topic in topics:
+            spec = itf.qos_for(topic)
+            qos = QoSProfile(
+                history=HistoryPolicy.KEEP_LAST,
+                depth=2000,
+                reliability=ReliabilityPolicy.RELIABLE,
+                durability=(
+                    DurabilityPolicy.TRANSIENT_LOCAL
+                    if spec.transient_local
+                    else DurabilityPolicy.VOLATILE
+                ),
+            )
+            msg_type = Clock if topic == itf.TOPIC_CLOCK else Float64MultiArray
+            self.create_subscription(msg_type, topic, self._callback(topic), qos)
+
+    def _callback(self, topic: str):
+        def on_message(msg: Clock | Float64MultiArray) -> None:
+            wall = time.monotonic()
+            self.received += 1
+            if isinstance(msg, Clock):
+                emit("msg", topic=topic, t=msg.clock.sec + 1e-9 * msg.clock.nanosec, wall=wall)
+                return
+            t, values = itf.unpack(msg, itf.VECTOR_TOPICS[topic].names, topic=topic)
+            emit("msg", topic=topic, t=t, values=values.tolist(), wall=wall)
+
+        return on_message
+
+
+def run_pub(args: argparse.Namespace, stopper: Stopper, executor: SingleThreadedExecutor) -> int:
+    node = Talker()
+    executor.add_node(node)
+    node.send(itf.TOPIC_REFERENCE, REFERENCE_T_S)
+    emit("ready", role="pub")
+    deadline = time.monotonic() + args.match_timeout_s
+    while not node.matched(args.subscribers, args.match):
+        if stopper.asked or time.monotonic() > deadline:
+            emit("unmatched", role="pub")
+            node.destroy_node()
+            return 3
+        executor.spin_once(timeout_sec=0.02)
+    # The publisher side sees the match first; give the subscriber side time to match too,
+    # or a volatile subscriber misses the first messages.
+    time.sleep(args.settle_s)
+    start = time.monotonic()
+    for k in range(args.ticks):
+        node.tick(k)
+        time.sleep(max(0.0, start + (k + 1) * args.period_s - time.monotonic()))
+    node.wait_acked()
+    emit("done", role="pub", sent=node.sent, publish_s=time.monotonic() - start)
+    while not args.exit_when_done and not stopper.asked:
+        executor.spin_once(timeout_sec=0.05)
+    node.destroy_node()
+    return 0
+
+
+def run_sub(args: argparse.Namespace, stopper: Stopper, executor: SingleThreadedExecutor) -> int:
+    node = Listener(args.topics)
+    executor.add_node(node)
+    emit("ready", role="sub")
+    while not stopper.asked:
+        executor.spin_once(timeout_sec=0.05)
+    emit("done", role="sub", count=node.received)
+    node.destroy_node()
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("role", choices=["pub", "sub"])
+    parser.add_argument("--ticks", type=int, default=100)
+    parser.add_argument("--period-s", type=float, default=0.0005, help="wall time per tick")
+    parser.add_argument("--subscribers", type=int, default=1)
+    parser.add_argument("--match-timeout-s", type=float, default=20.0)
+    parser.add_argument("--settle-s", type=float, default=0.5, help="pub: wait after the match")
+    parser.add_argument(
+        "--match",
+        nargs="+",
+        default=[itf.TOPIC_CLOCK, *STREAM_TOPICS],
+        help="pub: topics whose subscriptions to wait for",
+    )
+    parser.add_argument("--exit-when-done", action="store_true")
+    parser.add_argument(
+        "--topics", nargs="+", default=[itf.TOPIC_CLOCK, itf.TOPIC_REFERENCE, *STREAM_TOPICS]
+    )
+    args = parser.parse_args(argv)
+    stopper = Stopper()
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    executor = SingleThreadedExecutor()
+    try:
+        return (
+            run_pub(args, stopper, executor)
+            if args.role == "pub"
+            else run_sub(args, stopper, executor)
+        )
+    finally:
+        executor.shutdown()
+        rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
