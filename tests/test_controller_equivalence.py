@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from lpre_controller.mpc import MPCController
+from lpre_controller.settings import MPCSettings
 from lpre_controller.solution import active_set, constraint_margins
 from lpre_plant.nlss import build_fs
 
@@ -108,8 +109,25 @@ def test_paths_agree_on_a_few_samples(mpc):
 @pytest.mark.slow
 def test_paths_agree_on_200_samples_across_the_envelope(mpc):
     paths = _compare(mpc, _samples(n_refs=40, per_ref=5, seed=11))
+    print(f"fast-path regimes over 200 samples: {dict(paths)}")
     assert sum(v for k, v in paths.items() if k.startswith("daqp") or k == "ipopt") == 200
     assert paths["weakly active difference"] <= 10, paths
     # every regime of the fast path was exercised, and the IPOPT fallback was rare
     assert {"daqp", "daqp+mu", "daqp+slack"} <= set(paths), paths
     assert paths["ipopt"] <= 4, paths
+
+
+VARIANTS = {
+    "constant-disturbance": {"disturbance_profile": "constant", "disturbance_modulus": 0.01},
+    "three-scenarios": {"mirror_scenarios": False},
+    "row-slacks": {"slack_granularity": "row"},
+    "terminal-per-scenario": {"terminal_scope": "scenarios", "disturbance_modulus": 0.001},
+}
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
+def test_paths_agree_for_the_formulation_options(variant):
+    """Each option changes both paths alike (scenario ellipsoids: cutting planes)."""
+    mpc = MPCController(build_fs(), MPCSettings(**VARIANTS[variant]))
+    paths = _compare(mpc, _samples(n_refs=1, per_ref=3, seed=5))
+    assert sum(v for k, v in paths.items() if k.startswith("daqp") or k == "ipopt") == 3

@@ -1,4 +1,4 @@
-"""Fast MPC path: the exact condensed QP solved with DAQP, ellipsoids by cutting planes.
+"""Fast MPC path: the exact condensed QP solved with DAQP, the terminal ellipsoid exactly.
 
 Decision vector v = (U, s, sigma, sigma_T): the stacked input deviations, the
 epigraph variable of the scenario max, the state-row slacks and the terminal
@@ -11,19 +11,24 @@ slacks. The QP (see `mpc_problem.py` for why it is exact):
          section bounds, first move within u_prev +- rate dt (hard)
          sigma, sigma_T >= 0.
 
-The terminal constraints x_{t}'P x_{t} <= alpha_P + sigma_T are quadratic. They
-are not linearised blindly: the QP is solved without them, the ellipsoids are
-checked, and only while one is violated (beyond `ellipsoid_tol * alpha_P`) a
-tangent half-space of the violated ellipsoid at the current terminal state is
-added and the QP re-solved (Kelley's cutting planes; each cut is implied by the
-ellipsoid, so the feasible set is never enlarged, and for an active ellipsoid
-the iterates converge quadratically). If `max_cuts` rounds do not suffice, the
-caller falls back to the IPOPT path.
+The terminal constraints x_t'P x_t <= alpha_P + sigma_T are quadratic and are
+never linearised blindly: the QP is solved without them and the ellipsoids
+are checked (to `ellipsoid_tol * alpha_P`). Only if one is violated:
+* one ellipsoid (terminal set on the nominal prediction, the default): its
+  KKT multiplier mu in [0, rho_T] is found exactly (`_single_ellipsoid`), by
+  equality-constrained solves on the QP's active set with a KKT check, and
+  QPs at trial values of mu where that check fails;
+* several ellipsoids (one per scenario): Kelley's cutting planes, tangent
+  half-spaces of the violated ellipsoids (each implied by its ellipsoid, so
+  the feasible set is never enlarged), up to `max_cuts` rounds.
+When DAQP fails or these do not converge, `success` is False and the caller
+falls back to the IPOPT path.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import daqp
 import numpy as np
@@ -49,6 +54,26 @@ DAQP_EXIT = {
     -7: "time limit",
 }
 _INF = 1e30
+
+
+@dataclass(frozen=True)
+class _Factors:
+    """Active-set data of the multiplier step (see `FastSolver._factors`)."""
+
+    var_act: np.ndarray  # variables at an active bound
+    var_side: np.ndarray  # +1 upper, -1 lower
+    row_act: np.ndarray  # active rows
+    row_side: np.ndarray
+    free: np.ndarray  # the other variables (sigma_T excluded: fixed at 0)
+    a_g: np.ndarray  # active rows (all variables)
+    a_gf: np.ndarray  # active rows on the free variables
+    pinv: np.ndarray  # pinv(a_gf) (free x rows): particular solutions, multipliers
+    z: np.ndarray  # null space of a_gf (free x d)
+    chol: np.ndarray  # lower Cholesky factor of Z'H_ff Z
+    u_n: np.ndarray  # thin SVD of N = M_r C^{-T}
+    sig: np.ndarray
+    vt_n: np.ndarray
+    s2: np.ndarray  # 2 sig^2
 
 
 class FastSolver:
@@ -126,9 +151,11 @@ class FastSolver:
         for key, val in self._settings.items():
             self._model.settings[key] = val
         self._full = np.vstack([np.eye(nv), self._a])  # simple bounds, then rows
-        self._keep = np.arange(nv + n_rows)  # constraints fresh QPs carry (`_needed_rows`)
+        self._keep: np.ndarray | None = None  # constraints fresh QPs carry (`_needed_rows`)
+        self._presolve_data: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(N_U))
         self._warm_lam: np.ndarray | None = None  # active set of the last multiplier step
         self._warm_mu: float | None = None  # and its multiplier
+        self._factor_cache: dict[bytes, _Factors | None] = {}
         # Second workspace for a single soft ellipsoid with positive slack: the
         # penalty rho_T (q - alpha) is a fixed quadratic, so its Hessian is set once.
         self._model_slack: daqp.Model | None = None
@@ -166,7 +193,8 @@ class FastSolver:
         bu[nv + self._rows_epi.start:nv + self._rows_epi.stop] = -c
         rhs = p.state_rhs(dx0)
         bu[nv + self._rows_state.start:nv + self._rows_state.stop] = rhs
-        self._keep = self._needed_rows(rhs, u_prev - p.lin.u_r)
+        self._keep = None  # computed on first use by a fresh QP of this step
+        self._presolve_data = (rhs, u_prev - p.lin.u_r)
         return f, bu, bl
 
     def _needed_rows(self, rhs: np.ndarray, u_prev_dev: np.ndarray) -> np.ndarray:
@@ -224,6 +252,8 @@ class FastSolver:
         else:
             h = self._h.copy()
             h[:self._nu, :self._nu] += 2.0 * mu * self._hess_term
+            if self._keep is None:
+                self._keep = self._needed_rows(*self._presolve_data)
             keep = self._keep
             rows = keep[keep >= self._nv] - self._nv
             x, _, flag, info = daqp.solve(h, f_mu, self._a[rows], bu_mu[keep], bl[keep],
@@ -259,58 +289,35 @@ class FastSolver:
         alpha = p.terminal.alpha_p
         act = np.flatnonzero(lam != 0.0)
         side = np.sign(lam[act])
+        fac = self._factors(act, side)
+        if fac is None:
+            return None
         bound_all = np.where(lam > 0.0, bu, bl)
-        is_var = act < nv
-        var_act, var_side = act[is_var], side[is_var]
-        keep_var = var_act < self._i_sigt  # sigma_T is fixed at 0 below
-        var_act, var_side = var_act[keep_var], var_side[keep_var]
-        row_act, row_side = act[~is_var] - nv, side[~is_var]
-        fixed = np.concatenate([var_act, np.arange(self._i_sigt, nv)])
-        free_mask = np.ones(nv, dtype=bool)
-        free_mask[fixed] = False
-        free = np.flatnonzero(free_mask)
         v_base = np.zeros(nv)
-        v_base[var_act] = bound_all[var_act]
-        a_g = self._a[row_act]
-        b_g = bound_all[nv + row_act]
-        a_gf = a_g[:, free]
-        r_g = b_g - a_g @ v_base
-        if a_gf.shape[0]:
-            u_s, s_v, vt = np.linalg.svd(a_gf)
-            rank = int(np.sum(s_v > 1e-10 * max(s_v[0], 1.0)))
-            y_p = vt[:rank].T @ ((u_s[:, :rank].T @ r_g) / s_v[:rank])
-            if np.max(np.abs(a_gf @ y_p - r_g)) > 1e-8 * max(1.0, float(np.max(np.abs(r_g)))):
-                return None
-            z = vt[rank:].T
-        else:
-            y_p = np.zeros(free.size)
-            z = np.eye(free.size)
-        v_p = v_base.copy()
+        v_base[fac.var_act] = bound_all[fac.var_act]
+        r_g = bound_all[nv + fac.row_act] - fac.a_g @ v_base
+        y_p = fac.pinv @ r_g if fac.row_act.size else np.zeros(fac.free.size)
+        if fac.row_act.size and np.max(np.abs(fac.a_gf @ y_p - r_g)) > 1e-8 * max(
+                1.0, float(np.max(np.abs(r_g)))):
+            return None
+        free = fac.free
+        v_p = v_base
         v_p[free] += y_p
         c0 = self._l_t @ (p.phi[-p.lin.a_c.shape[0]:] @ dx0 + p.term_offsets[0])
-        m_f = self._m_full[:, free]
         r0 = c0 + self._m_full @ v_p
         mu = math.sqrt(lo * hi) if lo > 0.0 else min(1.0, 1e-3 * hi)
         if mu_guess is not None and lo < mu_guess < hi:
             mu = mu_guess
         v = v_p
-        if z.shape[1]:
-            h_r = z.T @ self._h[np.ix_(free, free)] @ z
-            try:
-                r_chol = np.linalg.cholesky(0.5 * (h_r + h_r.T))  # lower: H_r = C C'
-            except np.linalg.LinAlgError:
-                return None
-            m_r = m_f @ z
-            # N = M_r C^{-T}; in xi = C't the problem reads
-            # min 0.5 |xi|^2 + a'xi + mu |r0 + N xi|^2, a = C^{-1} Z'(grad at v_p)
-            n_mat = scipy.linalg.solve_triangular(r_chol, m_r.T, lower=True, check_finite=False).T
-            a_c = scipy.linalg.solve_triangular(
-                r_chol, z.T @ ((self._h @ v_p)[free] + f[free]), lower=True, check_finite=False)
-            u_n, sig, vt_n = np.linalg.svd(n_mat, full_matrices=False)
-            s2 = 2.0 * sig * sig  # eigenvalues of 2 N'N on its row space
-            a_par = vt_n @ a_c  # components of a on that space
+        if fac.z.shape[1]:
+            # xi = C't: min 0.5 |xi|^2 + a'xi + mu |r0 + N xi|^2 with
             # xi(mu) = -(I + 2 mu N'N)^{-1}(a + 2 mu N'r0); r(mu) = r0 + N xi(mu)
             # = r0 + U diag(s) xi_par(mu): only the row-space part matters
+            a_c = scipy.linalg.solve_triangular(
+                fac.chol, fac.z.T @ ((self._h @ v_p)[free] + f[free]), lower=True,
+                check_finite=False)
+            u_n, sig, vt_n, s2 = fac.u_n, fac.sig, fac.vt_n, fac.s2
+            a_par = vt_n @ a_c
             b_par = 2.0 * sig * (u_n.T @ r0)
             for _ in range(50):
                 den = 1.0 + mu * s2
@@ -336,16 +343,15 @@ class FastSolver:
                     break
             xi_par = -(a_par + mu * b_par) / (1.0 + mu * s2)
             xi = -a_c + vt_n.T @ (xi_par + a_par)
-            t = scipy.linalg.solve_triangular(r_chol.T, xi, lower=False, check_finite=False)
+            t = scipy.linalg.solve_triangular(fac.chol.T, xi, lower=False, check_finite=False)
             v = v_p.copy()
-            v[free] += z @ t
+            v[free] += fac.z @ t
+        var_act, var_side, row_side = fac.var_act, fac.var_side, fac.row_side
+        a_g, a_gf = fac.a_g, fac.a_gf
         # KKT check of the full QP at this mu (sigma_T fixed at 0)
         res_x = c0 + self._m_full @ v
         grad = self._h @ v + f + 2.0 * mu * (self._m_full.T @ res_x)
-        if a_gf.shape[0]:
-            lam_g = np.linalg.lstsq(a_gf.T, -grad[free], rcond=None)[0]
-        else:
-            lam_g = np.zeros(0)
+        lam_g = fac.pinv.T @ -grad[free] if a_gf.shape[0] else np.zeros(0)
         stat = grad[free] + a_gf.T @ lam_g
         stat_ok = np.max(np.abs(stat), initial=0.0) <= 1e-7 * max(
             1.0, float(np.max(np.abs(grad))))
@@ -361,6 +367,61 @@ class FastSolver:
         q = float(res_x @ res_x)
         ok = stat_ok and dual_ok and primal_ok and abs(q - alpha) <= tol and 0.0 < mu
         return mu, v, bool(ok)
+
+    def _factors(self, act: np.ndarray, side: np.ndarray) -> _Factors | None:
+        """Null space, Cholesky and thin SVD of the reduced problem of one active set.
+
+        They depend on the active set only (not on x_0, z_0 or mu), so they are
+        kept for the last few active sets: in closed loop the active set of the
+        multiplier step usually repeats from one step to the next.
+        """
+        key = act.tobytes() + side.tobytes()
+        hit = self._factor_cache.get(key)
+        if hit is not None or key in self._factor_cache:
+            return hit
+        nv = self._nv
+        is_var = act < nv
+        var_act, var_side = act[is_var], side[is_var]
+        keep_var = var_act < self._i_sigt  # sigma_T is fixed at 0
+        var_act, var_side = var_act[keep_var], var_side[keep_var]
+        row_act, row_side = act[~is_var] - nv, side[~is_var]
+        free_mask = np.ones(nv, dtype=bool)
+        free_mask[var_act] = False
+        free_mask[self._i_sigt:] = False
+        free = np.flatnonzero(free_mask)
+        a_g = self._a[row_act]
+        a_gf = a_g[:, free]
+        fac: _Factors | None = None
+        if a_gf.shape[0]:
+            u_s, s_v, vt = np.linalg.svd(a_gf)
+            rank = int(np.sum(s_v > 1e-10 * max(s_v[0], 1.0)))
+            pinv = ((u_s[:, :rank] / s_v[:rank]) @ vt[:rank]).T  # pinv(A_gf)
+            z = vt[rank:].T
+        else:
+            pinv = np.zeros((free.size, 0))
+            z = np.eye(free.size)
+        chol = u_n = sig = vt_n = np.zeros((0, 0))
+        ok = True
+        if z.shape[1]:
+            h_r = z.T @ self._h[np.ix_(free, free)] @ z
+            try:
+                chol = np.linalg.cholesky(0.5 * (h_r + h_r.T))  # lower: H_r = C C'
+            except np.linalg.LinAlgError:
+                ok = False
+            if ok:
+                m_r = self._m_full[:, free] @ z
+                n_mat = scipy.linalg.solve_triangular(chol, m_r.T, lower=True,
+                                                      check_finite=False).T  # M_r C^{-T}
+                u_n, sig, vt_n = np.linalg.svd(n_mat, full_matrices=False)
+        if ok:
+            fac = _Factors(var_act=var_act, var_side=var_side, row_act=row_act,
+                           row_side=row_side, free=free, a_g=a_g, a_gf=a_gf,
+                           pinv=pinv, z=z, chol=chol, u_n=u_n, sig=sig, vt_n=vt_n,
+                           s2=2.0 * sig * sig)
+        if len(self._factor_cache) >= 8:
+            self._factor_cache.pop(next(iter(self._factor_cache)))
+        self._factor_cache[key] = fac
+        return fac
 
     def _accept(self, v: np.ndarray, lam: np.ndarray) -> np.ndarray:
         """A KKT-verified multiplier step: sigma_T = 0; its active set warms the next step."""
@@ -399,26 +460,40 @@ class FastSolver:
             if warm is not None and warm[2]:
                 self._warm_mu = warm[0]
                 return self._accept(warm[1], self._warm_lam), iters, 0, "multiplier"
-        x, lam, flag, it = self._qp_with_penalty(f, bu, bl, dx0, rho)
-        iters += it
-        n_qp = 1
-        if flag not in (1, 2):
-            return None, iters, n_qp, f"DAQP: {DAQP_EXIT.get(flag, str(flag))}"
-        h_rho = float(terminal_values(p, dx0, x[:self._nu])[0]) - alpha
-        if h_rho >= -tol:
-            x = x.copy()
-            x[self._i_sigt:self._nv] = max(h_rho, 0.0)
-            return x, iters, n_qp, "slack"
         lo, hi = 0.0, rho
-        x_hi = x
+        n_qp = 0
+        rho_checked = False
+
+        def rho_check() -> tuple[np.ndarray | None, str]:
+            """The QP at mu = rho_T: positive slack there means it is the optimum."""
+            nonlocal iters, n_qp, rho_checked, lam
+            rho_checked = True
+            x_r, lam, flag_r, it_r = self._qp_with_penalty(f, bu, bl, dx0, rho)
+            iters += it_r
+            n_qp += 1
+            if flag_r not in (1, 2):
+                return None, f"DAQP: {DAQP_EXIT.get(flag_r, str(flag_r))}"
+            h_r = float(terminal_values(p, dx0, x_r[:self._nu])[0]) - alpha
+            if h_r >= -tol:
+                x_r = x_r.copy()
+                x_r[self._i_sigt:self._nv] = max(h_r, 0.0)
+                return x_r, "slack"
+            return x_r, f"{h_r!r}"
+
+        lam = lam0
         red = warm  # its root, for the previous active set, is the first guess of mu
-        if red is None:
+        if red is None or not 0.0 < red[0] < rho:
+            x_rho, how = rho_check()
+            if x_rho is None or how == "slack":
+                return x_rho, iters, n_qp, how
+            h_rho = float(how)
             h0 = float(terminal_values(p, dx0, x0[:self._nu])[0]) - alpha
             for lam_w in ([lam, lam0] if -h_rho < h0 else [lam0, lam]):
                 red = self._reduced_root(f, bu, bl, dx0, lam_w, lo, hi, tol)
                 if red is not None and red[2]:
                     self._warm_mu = red[0]
                     return self._accept(red[1], lam_w), iters, n_qp, "multiplier"
+        x_hi = None
         for _ in range(40):
             mu = red[0] if red is not None else math.nan
             if not lo < mu < hi:
@@ -436,12 +511,17 @@ class FastSolver:
                 lo = mu
             else:
                 hi, x_hi = mu, x_mu
-            if hi - lo <= 1e-14 * hi:
-                return x_hi, iters, n_qp, "multiplier"
             red = self._reduced_root(f, bu, bl, dx0, lam_mu, lo, hi, tol, mu)
-            if red is not None and red[2]:
+            if red is not None and red[2]:  # KKT-verified: optimal whatever mu is
                 self._warm_mu = red[0]
                 return self._accept(red[1], lam_mu), iters, n_qp, "multiplier"
+            if h_mu > 0.0 and not rho_checked:  # the root may be rho_T (positive slack)
+                x_rho, how = rho_check()
+                if x_rho is None or how == "slack":
+                    return x_rho, iters, n_qp, how
+                x_hi = x_rho
+            if hi - lo <= 1e-14 * hi and x_hi is not None:
+                return x_hi, iters, n_qp, "multiplier"
         return None, iters, n_qp, "multiplier search did not converge"
 
     def _cutting_planes(self, x: np.ndarray, f: np.ndarray, bu: np.ndarray,
