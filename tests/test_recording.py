@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import yaml
 from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import serialize_message
 from rosbags.highlevel import AnyReader
 from rosbags.typesys.msg import get_types_from_msg
@@ -259,6 +260,23 @@ def test_rosbags_reads_what_bag_wrote(tmp_path):
         check_vector_messages(messages[topic], topic)
     for log_time, msg in messages[itf.TOPIC_CLOCK]:
         assert log_time == msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+
+
+def test_mcap_ros2_decoder_reads_what_bag_wrote(tmp_path):
+    """The schema texts also decode with mcap_ros2's own ros2msg parser."""
+    path = write_recording(tmp_path / "run.mcap", ticks=3)
+
+    with path.open("rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        decoded = [(c.topic, m.log_time, d) for _, c, m, d in reader.iter_decoded_messages()]
+
+    assert len(decoded) == sum(expected_counts(3).values())
+    for topic, log_time, msg in decoded:
+        if topic == itf.TOPIC_CLOCK:
+            assert log_time == msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        else:
+            assert msg.layout.dim[0].label == itf.VECTOR_TOPICS[topic].label
+            assert log_time == ns(msg.data[0])
 
 
 def test_read_vectors_gives_arrays_per_topic_in_log_time_order(tmp_path):
