@@ -89,6 +89,7 @@ class MPCProblem:
     term_offsets: np.ndarray  # (n_t, n) offsets of the terminal states
     slack_of_term: np.ndarray  # (n_t,) index of each ellipsoid's terminal slack
     n_term_slack: int
+    j0_form: np.ndarray  # (n + nz, n + nz) J_0(U = 0) as a quadratic form of (x_0, z_0)
     u_lo_dev: np.ndarray  # (m,) u_min - u_r
     u_hi_dev: np.ndarray  # (m,) u_max - u_r
     rate_step: np.ndarray  # (m,) rate_max dt
@@ -117,10 +118,9 @@ class MPCProblem:
         return self.c_x @ dx0 + self.c_zz @ z0 + self.c_c
 
     def nominal_constant(self, dx0: np.ndarray, z0: np.ndarray) -> float:
-        """J_0 at U = 0."""
-        e_x = self.phi @ dx0
-        e_z = self.t_z @ z0 + self.psi @ dx0
-        return float(e_x @ self.w_x @ e_x + e_z @ (self.s_bar * e_z))
+        """J_0 at U = 0: the quadratic form of (x_0, z_0) in `j0_form`."""
+        xz = np.concatenate([dx0, z0])
+        return float(xz @ self.j0_form @ xz)
 
     def state_rhs(self, dx0: np.ndarray) -> np.ndarray:
         """Right-hand sides of the stacked, tightened state rows on U (before slack)."""
@@ -283,8 +283,13 @@ def build_problem(lin: LinearModel, settings: MPCSettings, rows: StateRows,
         slack_of_term = np.arange(n_t)
         n_term_slack = n_t
 
+    e_x = np.hstack([phi, np.zeros((n1 * n, nz))])  # free responses in (x_0, z_0)
+    e_z = np.hstack([psi, t_z])
+    j0_form = e_x.T @ w_x @ e_x + e_z.T @ (s_bar[:, None] * e_z)
+    j0_form = 0.5 * (j0_form + j0_form.T)
+
     return MPCProblem(
-        settings=st, lin=lin, terminal=terminal, rows=rows, inputs=inputs, w=w,
+        settings=st, j0_form=j0_form, lin=lin, terminal=terminal, rows=rows, inputs=inputs, w=w,
         w_steps=w_steps, offsets=offsets, phi=phi, gamma=gam, c_z=c_z, lam=lam, psi=psi,
         t_z=t_z, w_x=w_x, s_bar=s_bar, r_bar=r_bar, hess=hess, f_x=f_x, f_z=f_z, g=g,
         c_x=c_x, c_zz=c_zz, c_c=c_c, row_b_dev=row_b_dev, a_state=a_state,
