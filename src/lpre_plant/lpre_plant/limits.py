@@ -115,10 +115,14 @@ def evaluate_limits(
     scaling: Scaling,
     limits: OperationalLimits | None = None,
     u_rate=None,
+    tol: float = 1e-9,
 ) -> LimitReport:
     """Check states x (..., 12) and sections u (..., 5) against every limit.
 
     u_rate (..., 5), the sectional velocities [1/s], is checked when given.
+    An excess of at most tol (relative to the bound's size, at least 1) is
+    rounding, not a violation: a command that sits exactly on a rate limit
+    after a float round trip must not count as breaking it.
     """
     lim = nominal_limits() if limits is None else limits
     x = np.asarray(x, dtype=float)
@@ -147,7 +151,9 @@ def evaluate_limits(
     value = np.stack([np.broadcast_to(np.nan_to_num(c[1], nan=np.inf), shape) for c in cols], -1)
     lower = np.broadcast_to(np.array([c[2] for c in cols]), value.shape)
     upper = np.broadcast_to(np.array([c[3] for c in cols]), value.shape)
-    violation = np.maximum(np.maximum(lower - value, value - upper), 0.0)
+    excess = np.maximum(lower - value, value - upper)
+    scale = np.maximum(1.0, np.where(np.isfinite(upper), np.abs(upper), 0.0))
+    violation = np.where(excess > tol * scale, excess, 0.0)
     return LimitReport(names=names, value=value, lower=lower, upper=upper, violation=violation)
 
 
