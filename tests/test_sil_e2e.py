@@ -1,0 +1,93 @@
+"""End to end: scripts/run_sil.sh and scripts/sil.py run the whole graph, record
+it, report it; same seed, same recording; a killed node stops the graph."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_run_sil_nominal_mpc_writes_recording_kpis_and_plots(ros_env, tmp_path):
+    out = tmp_path / "run"
+    res = subprocess.run(["bash", str(ROOT / "scripts" / "run_sil.sh"), "--controller", "mpc",
+                          "--out", str(out)], env=ros_env, cwd=ROOT, capture_output=True,
+                         text=True, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    kpis = json.loads((out / "kpis.json").read_text())
+    for key in ("settling_time_s", "overshoot_pct", "constraints_verified_s", "static_error_pct"):
+        assert key in kpis
+    assert set(kpis["static_error_pct"]) >= {"p_CC", "MR_CC", "MR_GG", "MR_PI"}
+    assert list(out.glob("*.png"))
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([out / "run.mcap"]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts["/lpre/state"] == 1501  # every tick from 1.5 s to 3 s
+    assert counts["/lpre/valve_sections_cmd"] >= 150
+    assert counts["/clock"] >= 1501
+
+
+def _sil(env, out: Path, seed: int, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, str(ROOT / "scripts" / "sil.py"), "--controller",
+                             "lqr", "--seed", str(seed), "--out", str(out), "--no-report",
+                             *extra], env=env, cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+def test_same_seed_gives_the_same_recording(ros_env, tmp_path):
+    from lpre_plant.bag import read_vectors
+
+    series = []
+    for i in range(2):
+        proc = _sil(ros_env, tmp_path / f"r{i}", seed=11)
+        out, _ = proc.communicate(timeout=300)
+        assert proc.returncode == 0, out
+        series.append(read_vectors(tmp_path / f"r{i}" / "run.mcap"))
+    a, b = series
+    for topic in ("/lpre/state", "/lpre/valve_sections_cmd", "/lpre/valve_angles",
+                  "/lpre/outputs"):
+        assert np.array_equal(a[topic].t, b[topic].t), topic
+        assert np.array_equal(a[topic].data, b[topic].data), topic
+
+
+def test_killing_a_node_stops_the_graph_and_keeps_the_recording(ros_env, tmp_path):
+    out = tmp_path / "killed"
+    proc = _sil(ros_env, out, seed=3)
+    plant_log = out / "logs" / "plant.log"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if plant_log.exists() and "ready:" in plant_log.read_text():
+            break
+        time.sleep(0.05)
+    else:
+        proc.kill()
+        pytest.fail("the graph never got ready")
+    time.sleep(0.3)  # mid-run
+    pids = json.loads((out / "pids.json").read_text())
+    t_kill = time.monotonic()
+    os.kill(pids["controller"], signal.SIGKILL)
+    text, _ = proc.communicate(timeout=30)
+    stopped_after = time.monotonic() - t_kill
+    assert proc.returncode == 1, text
+    assert "controller exited with code -9" in text
+    assert stopped_after < 2.0 + 1.0  # 2 s to stop, plus the launcher's own exit
+    for name, pid in pids.items():
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)  # every node is gone
+        assert name
+    from lpre_plant.bag import read_vectors
+
+    rec = read_vectors(out / "run.mcap")
+    assert len(rec["/lpre/state"].t) > 10
