@@ -20,6 +20,7 @@ an unreachable scheduler, 1 when some run raised.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -43,6 +44,7 @@ from lpre_controller.campaign import (  # noqa: E402
     jsonable,
     make_executor,
     run_campaign,
+    source_revision,
     summarise,
 )
 from lpre_controller.errors import ControllerError  # noqa: E402
@@ -58,6 +60,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--out", type=Path, required=True, help="output folder")
     ap.add_argument("--scheduler", default=None,
                     help="Dask scheduler address (tcp://host:port); default: local processes")
+    ap.add_argument("--local-cluster", type=int, default=None, metavar="K",
+                    help="start a Dask LocalCluster of K worker processes on 127.0.0.1 and "
+                         "run on it (what --scheduler does, on this machine)")
     ap.add_argument("--scheduler-timeout", type=float, default=30.0,
                     help="seconds to wait for the Dask scheduler")
     ap.add_argument("--workers", type=int, default=None,
@@ -79,8 +84,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         ap.error(f"--seed0 must be >= 0, got {args.seed0}")
     if not 1.5 < args.t_end <= 10.0:
         ap.error(f"--t-end must lie in (1.5, 10] s, got {args.t_end}")
-    if args.serial and args.scheduler:
-        ap.error("--serial and --scheduler exclude each other")
+    if sum(bool(v) for v in (args.serial, args.scheduler, args.local_cluster)) > 1:
+        ap.error("--serial, --scheduler and --local-cluster exclude each other")
+    if args.local_cluster is not None and args.local_cluster < 1:
+        ap.error(f"--local-cluster must be at least 1, got {args.local_cluster}")
     return args
 
 
@@ -236,8 +243,28 @@ def _progress(total: int, enabled: bool, label: str):
     return tqdm(total=total, desc=label, unit="run", file=sys.stderr, dynamic_ncols=True)
 
 
+@contextlib.contextmanager
+def local_cluster(n_workers: int | None):
+    """A Dask LocalCluster on loopback for --local-cluster (its address), else None."""
+    if n_workers is None:
+        yield None
+        return
+    import distributed
+
+    with distributed.LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        yield cluster.scheduler_address
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
+    with local_cluster(args.local_cluster) as address:
+        if address is not None:
+            args.scheduler = address
+        return _run(args, argv)
+
+
+def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
     specs = campaign_specs(args.n, args.controller, args.seed0, tuple(args.setpoint),
                            t_end_s=args.t_end)
     kind = "serial" if args.serial else ("dask" if args.scheduler else "process")
@@ -272,6 +299,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "t_end_s": args.t_end,
         "executor": executor.name,
         "scheduler": args.scheduler,
+        "local_cluster": args.local_cluster,
+        "source": source_revision(),
         "workers": executor.workers,
         "wall_s": wall,
         "runs_per_minute": 60.0 * len(specs) / wall,

@@ -43,6 +43,7 @@ from lpre_controller.campaign import (  # noqa: E402
     jsonable,
     make_executor,
     run_campaign,
+    source_revision,
 )
 from lpre_controller.errors import ControllerError  # noqa: E402
 from lpre_plant.limits import nominal_limits  # noqa: E402
@@ -380,7 +381,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     met = targets(results)
     met_md = markdown_table(["target", "measured", "met"], [list(t) for t in met])
     seed_text = "the nominal engine" if args.seed < 0 else f"dispersion seed {args.seed}"
+    src = source_revision()
+    made_with = (f"commit {src['commit'][:10]}"
+                 + (f" with uncommitted {', '.join(src['uncommitted'])}"
+                    if src["uncommitted"] else "")) if src else "an unknown revision"
     text = (f"# Comparison (scripts/compare.py, in-process runs, {seed_text})\n\n"
+            f"Made with {made_with}.\n\n"
             f"## Ours: every controller\n\n{ours}\n\n"
             f"## Ours next to the seed paper's Table 1\n\n{side}\n\n"
             f"## Targets of issue #7, as measured\n\n{met_md}\n")

@@ -35,7 +35,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from lpre_controller.campaign import HOLD_FROM_S, jsonable, scoring_limits  # noqa: E402
+from lpre_controller.campaign import (  # noqa: E402
+    HOLD_FROM_S,
+    jsonable,
+    scoring_limits,
+    source_revision,
+)
 from lpre_controller.errors import ControllerError  # noqa: E402
 from lpre_controller.reference_schedule import (  # noqa: E402
     ReferenceGrid,
@@ -353,6 +358,7 @@ def main(argv: Sequence[str] | None = None) -> int:
            "grid_p_CC_r": grid.p_cc.tolist(), "mode": args.mode, "relin_dp": args.relin_dp,
            "keep_integral": args.keep_integral, "seed": args.seed, "t_end_s": args.t_end,
            "command": "scripts/throttle.py " + " ".join(sys.argv[1:] if argv is None else argv),
+           "source": source_revision(),
            "results": results}
     (out / "throttle.json").write_text(json.dumps(jsonable(doc), indent=1) + "\n")
     figs = [plot_tracking(runs, scaling, out / "throttle_tracking.png"),

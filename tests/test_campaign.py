@@ -200,6 +200,7 @@ def test_dask_campaign_writes_summary_and_plots(dask_and_pool_runs):
     assert all(r["sil_command"].startswith("scripts/sil.py --controller mpc --setpoint ")
                for r in s["worst_runs"])
     assert s["t_end_s"] == T_END
+    assert len(s["source"]["commit"]) == 40
     for name in ("histograms.png", "envelope.png", "runs.json"):
         assert (base / "dask" / name).stat().st_size > 0
 
@@ -215,11 +216,17 @@ def test_pool_and_dask_give_identical_runs(dask_and_pool_runs):
     assert not (base / "pool" / "histograms.png").exists()
 
 
-def test_cli_rejects_bad_arguments(campaign_script, tmp_path, capsys):
+@pytest.mark.parametrize(("extra", "match"), [
+    (["-n", "0"], "-n must be at least 1"),
+    (["-n", "2", "--serial", "--local-cluster", "2"], "exclude each other"),
+    (["-n", "2", "--local-cluster", "0"], "--local-cluster must be at least 1"),
+    (["-n", "2", "--t-end", "1.5"], "--t-end must lie in"),
+], ids=["no-runs", "serial-and-cluster", "empty-cluster", "window"])
+def test_cli_rejects_bad_arguments(campaign_script, tmp_path, capsys, extra, match):
     with pytest.raises(SystemExit) as exc:
-        campaign_script.main(["-n", "0", "--controller", "mpc", "--out", str(tmp_path)])
+        campaign_script.main([*extra, "--controller", "mpc", "--out", str(tmp_path)])
     assert exc.value.code == 2
-    assert "-n must be at least 1" in capsys.readouterr().err
+    assert match in capsys.readouterr().err
 
 
 def test_unreachable_scheduler_exits_2(campaign_script, tmp_path, capsys):

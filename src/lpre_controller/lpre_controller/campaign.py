@@ -62,6 +62,7 @@ __all__ = [
     "summarise",
     "sil_command",
     "jsonable",
+    "source_revision",
 ]
 
 #: (p_CC_r, MR_PI_r, MR_CC_r, MR_GG_r) of the nominal point (DESIGN.md order).
@@ -582,3 +583,26 @@ def jsonable(obj: Any) -> Any:
     if isinstance(obj, list | tuple):
         return [jsonable(v) for v in obj]
     return obj
+
+
+def source_revision(root: str | os.PathLike | None = None) -> dict[str, Any]:
+    """The git commit of the source tree and its uncommitted files under src/ and
+    config/ (what a result was made with); {} outside a git checkout."""
+    import subprocess
+    from pathlib import Path
+
+    where = Path(__file__).resolve().parent if root is None else Path(root)
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], cwd=where, capture_output=True, text=True,
+                              check=True, timeout=10).stdout
+
+    try:
+        commit = git("rev-parse", "HEAD").strip()
+        top = git("rev-parse", "--show-toplevel").strip()
+        dirty = [line[3:] for line in git("-C", top, "status", "--porcelain", "--",
+                                          "src", "config").splitlines()
+                 if line and not line.startswith("??")]
+    except (OSError, subprocess.SubprocessError):
+        return {}
+    return {"commit": commit, "uncommitted": dirty}
