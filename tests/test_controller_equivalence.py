@@ -75,6 +75,7 @@ def _compare(mpc: MPCController, samples) -> Counter:
             mpc.reset(x_r, u_r)
             current = (x_r,)
         p = mpc.problem
+        z0 = z0[:mpc.settings.n_z]  # 5 integral states of x_z, 4 of the setpoints
         up = np.clip(u_prev, p.inputs.u_min, p.inputs.u_max)
         fast = mpc.solve(x, "daqp", z0=z0, u_prev=up)
         ref = mpc.solve(x, "ipopt", z0=z0, u_prev=up)
@@ -122,6 +123,7 @@ VARIANTS = {
     "three-scenarios": {"mirror_scenarios": False},
     "row-slacks": {"slack_granularity": "row"},
     "terminal-per-scenario": {"terminal_scope": "scenarios", "disturbance_modulus": 0.001},
+    "setpoint-integrators": {"integral_states": "setpoints"},
 }
 
 

@@ -16,12 +16,17 @@ from lpre_controller.lqr import build_lqr
 from lpre_controller.mpc import build_mpc
 from lpre_controller.open_loop import build_open_loop
 from lpre_controller.pid import build_pid
+from lpre_controller.settings import MPCSettings
 from lpre_controller.solution import objective, terminal_values
 from lpre_plant.limits import nominal_limits
 from lpre_plant.nlss import build_fs
 
 DT = 0.01
 BUILDERS = {"mpc": build_mpc, "pid": build_pid, "lqr": build_lqr, "ol": build_open_loop}
+
+
+def _mpc_setpoints(model):
+    return build_mpc(model, MPCSettings(integral_states="setpoints"))
 
 
 @pytest.fixture(scope="module")
@@ -78,16 +83,16 @@ DISTURBANCES = {
 }
 
 
-@pytest.mark.parametrize("kind", ["mpc", "lqr", "pid"])
+@pytest.mark.parametrize("kind", ["mpc", "mpc-setpoints", "lqr", "pid"])
 @pytest.mark.parametrize("dist", list(DISTURBANCES))
 def test_integral_action_tracks_without_offset(fs, lin, kind, dist):
     """Constant disturbances: p_CC and the three mixture ratios converge to the reference."""
     d_x, d_u = DISTURBANCES[dist]
-    ctrl = BUILDERS[kind](fs)
+    ctrl = _mpc_setpoints(fs) if kind == "mpc-setpoints" else BUILDERS[kind](fs)
     xs, us, _ = _run(ctrl, lin, np.ones(12), 500, d_x=d_x, d_u=d_u)
     c_y = setpoint_rows(fs.scaling, np.ones(12))
     err = (xs - 1.0) @ c_y.T  # p_CC and relative MR errors
-    tol = {"mpc": 1e-4, "lqr": 1e-4, "pid": 1e-3}[kind]
+    tol = {"mpc": 1e-4, "mpc-setpoints": 1e-3, "lqr": 1e-4, "pid": 1e-3}[kind]
     assert np.max(np.abs(err[-50:])) < tol
     assert np.max(np.abs(err[-1] - err[-50])) < tol  # settled, not drifting through
 
@@ -99,15 +104,18 @@ def test_open_loop_keeps_the_offset_of_a_disturbance(fs, lin):
     assert np.max(np.abs((xs[-1] - 1.0) @ c_y.T)) > 1e-3
 
 
-def test_mpc_integral_state_is_the_integrated_measured_error(fs, lin):
-    mpc = build_mpc(fs)
+@pytest.mark.parametrize("mode", ["x_z", "setpoints"])
+def test_mpc_integral_state_is_the_integrated_measured_error(fs, lin, mode):
+    mpc = build_mpc(fs, MPCSettings(integral_states=mode))
     rng = np.random.default_rng(5)
-    z = np.zeros(5)
+    c_z = (np.eye(12)[[2, 7, 8, 9, 10]] if mode == "x_z"
+           else setpoint_rows(fs.scaling, np.ones(12)))
+    z = np.zeros(c_z.shape[0])
     k_i = np.asarray(mpc.settings.k_i_diag_1_s)
     for k in range(5):
         x = 1.0 + 0.01 * rng.standard_normal(12)
         mpc.step(x, DT * k)
-        z = z + DT * k_i * (x - 1.0)[[2, 7, 8, 9, 10]]
+        z = z + DT * k_i * (c_z @ (x - 1.0))
         np.testing.assert_allclose(mpc.integral_state, z, rtol=1e-12)
 
 

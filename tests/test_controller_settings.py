@@ -33,6 +33,8 @@ MPC_BAD = [
     ({"state_slack_penalty": 0.0}, "state_slack_penalty"),
     ({"ipopt_tol": 0.1}, "ipopt_tol"),
     ({"max_cuts": -1}, "max_cuts: expected an integer >= 0"),
+    ({"integral_states": "flows"}, "integral_states: expected one of x_z, setpoints"),
+    ({"integral_states": "setpoints", "s_diag": (1.0,) * 5}, "s_diag: expected 4 elements"),
 ]
 
 

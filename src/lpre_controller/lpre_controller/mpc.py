@@ -29,9 +29,9 @@ from .errors import ControllerError
 from .interface import ControllerStatus, StatusCode, split_reference
 from .linear import check_vector, linearise
 from .mpc_fast import FastSolver
-from .mpc_problem import XZ_INDEX, MPCProblem, build_problem
+from .mpc_problem import MPCProblem, build_problem
 from .mpc_reference import ReferenceSolver
-from .settings import N_U, N_X, N_Z, MPCSettings, SolverPath
+from .settings import N_U, N_X, MPCSettings, SolverPath
 from .solution import MPCSolution
 
 __all__ = ["MPCController", "build_mpc"]
@@ -55,7 +55,7 @@ class MPCController:
         self._reference: ReferenceSolver | None = None
         self._fast: FastSolver | None = None
         self.problem: MPCProblem | None = None
-        self._z = np.zeros(N_Z)
+        self._z = np.zeros(self.settings.n_z)
         self._u_prev = np.ones(N_U)
         self.last_solution: MPCSolution | None = None
         self._paths: dict[SolverPath, Callable[[np.ndarray, np.ndarray, np.ndarray],
@@ -73,11 +73,13 @@ class MPCController:
         bounds, since the first move is limited to u_prev +- rate dt.
         """
         lin = linearise(self.model, x_r, u_r, self.settings.dt_s)
-        self.problem = build_problem(lin, self.settings, self.rows, self.inputs)
+        self.problem = build_problem(lin, self.settings, self.rows, self.inputs,
+                                     self.model.scaling)
         self._fast = FastSolver(self.problem)
         u_p = lin.u_r if u_prev is None else check_vector("u_prev", u_prev, N_U)
         self._u_prev = np.clip(u_p, self.inputs.u_min, self.inputs.u_max)
-        self._z = np.zeros(N_Z) if z0 is None else check_vector("z0", z0, N_Z)
+        n_z = self.settings.n_z
+        self._z = np.zeros(n_z) if z0 is None else check_vector("z0", z0, n_z)
         self.last_solution = None
 
     def set_reference(self, reference: Any, u_prev: Any | None = None) -> None:
@@ -134,7 +136,7 @@ class MPCController:
         """
         problem = self._require_problem()
         xv = check_vector("x", x, N_X)
-        zv = self._z if z0 is None else check_vector("z0", z0, N_Z)
+        zv = self._z if z0 is None else check_vector("z0", z0, self.settings.n_z)
         up = self._u_prev if u_prev is None else np.clip(
             check_vector("u_prev", u_prev, N_U), self.inputs.u_min, self.inputs.u_max)
         chosen = self.settings.solver if path is None else SolverPath(path)
@@ -156,7 +158,7 @@ class MPCController:
         lo, hi = self.inputs.first_move_bounds(self._u_prev, self.settings.dt_s)
         u = np.clip(u, lo, hi)
         self._z = self._z + self.settings.dt_s * np.asarray(self.settings.k_i_diag_1_s) \
-            * dx0[list(XZ_INDEX)]
+            * (problem.c_z @ dx0)
         self._u_prev = u.copy()
         self.last_solution = sol
         elapsed_ms = (time.perf_counter() - t0) * 1e3

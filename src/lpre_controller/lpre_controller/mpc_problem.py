@@ -28,21 +28,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .common import setpoint_rows
 from .constraints import InputLimits, StateRows
 from .errors import ControllerError
 from .linear import LinearModel
 from .settings import (
     N_U,
     N_X,
-    N_Z,
     DisturbanceProfile,
+    IntegralStates,
     MPCSettings,
     SlackGranularity,
     TerminalScope,
 )
 from .terminal import Terminal, scenario_disturbances, terminal_ingredients
 
-__all__ = ["XZ_INDEX", "MPCProblem", "build_problem"]
+__all__ = ["XZ_INDEX", "MPCProblem", "build_problem", "integral_rows"]
 
 XZ_INDEX = (2, 7, 8, 9, 10)  # p_CC, mdot_VCH, mdot_VCO, mdot_VGH, mdot_VGO (Sec. 2)
 
@@ -65,7 +66,7 @@ class MPCProblem:
     offsets: np.ndarray  # (n_s, N1 * n) D_i
     phi: np.ndarray  # (N1 n, n) free response
     gamma: np.ndarray  # (N1 n, Nu m) forced response
-    c_z: np.ndarray  # (nz, n) selects x_z
+    c_z: np.ndarray  # (nz, n) the integrated quantities C_z dx
     lam: np.ndarray  # (Np nz, N1 n) z from the predicted states
     psi: np.ndarray  # (Np nz, n) z from x_0 (direct and through phi)
     t_z: np.ndarray  # (Np nz, nz) z from z_0
@@ -145,7 +146,7 @@ class MPCProblem:
         s = np.asarray(st.s_diag)
         n_s = self.w.shape[0]
         xs = np.zeros((n_s, self.n_steps, N_X))
-        zs = np.zeros((n_s, st.n_p, N_Z))
+        zs = np.zeros((n_s, st.n_p, self.c_z.shape[0]))
         costs = np.zeros(n_s)
         u_cost = float(sum(uk @ (r * uk) for uk in u)) * st.dt_s
         for i in range(n_s):
@@ -153,7 +154,7 @@ class MPCProblem:
             z = z0.copy()
             j = u_cost
             for k in range(1, self.n_steps + 1):
-                z_next = z + st.dt_s * k_i * x[list(XZ_INDEX)]
+                z_next = z + st.dt_s * k_i * (self.c_z @ x)
                 x = a @ x + b @ u[self.input_index(k)] + self.w_steps[i, k - 1]
                 xs[i, k - 1] = x
                 if k <= st.n_p:
@@ -184,14 +185,29 @@ def _prediction(a: np.ndarray, b: np.ndarray, n_p: int, n_u: int) -> tuple[np.nd
     return phi, gam
 
 
+def integral_rows(settings: MPCSettings, scaling: object, x_r: np.ndarray) -> np.ndarray:
+    """C_z (n_z x 12): the integrated quantities are C_z dx (x_z or the setpoint rows)."""
+    if settings.integral_states == IntegralStates.SETPOINTS:
+        return setpoint_rows(scaling, x_r)
+    c_z = np.zeros((len(XZ_INDEX), N_X))
+    c_z[np.arange(len(XZ_INDEX)), list(XZ_INDEX)] = 1.0
+    return c_z
+
+
 def build_problem(lin: LinearModel, settings: MPCSettings, rows: StateRows,
-                  inputs: InputLimits) -> MPCProblem:
-    """Precompute the MPC problem at the reference of `lin` (see the module docstring)."""
+                  inputs: InputLimits, scaling: object | None = None) -> MPCProblem:
+    """Precompute the MPC problem at the reference of `lin` (see the module docstring).
+
+    scaling (the model's `Scaling`) is needed for `integral_states = setpoints`.
+    """
     st = settings
     if abs(lin.dt_s - st.dt_s) > 1e-12:
         raise ControllerError(f"linear model discretised at {lin.dt_s} s, settings want "
                               f"{st.dt_s} s")
-    n, nz = N_X, N_Z
+    if st.integral_states == IntegralStates.SETPOINTS and scaling is None:
+        raise ControllerError("integral_states = setpoints needs the model's scaling")
+    c_z = integral_rows(st, scaling, lin.x_r)
+    n, nz = N_X, c_z.shape[0]
     n_p, n_u = st.n_p, st.n_u
     n1 = n_p + 1
     dt = st.dt_s
@@ -221,9 +237,6 @@ def build_problem(lin: LinearModel, settings: MPCSettings, rows: StateRows,
             d = lin.a_d @ d + w_steps[i, k]
             offsets[i, k * n:(k + 1) * n] = d
 
-    c_z = np.zeros((nz, n))
-    for r_, c_ in enumerate(XZ_INDEX):
-        c_z[r_, c_] = 1.0
     kic = dt * np.diag(st.k_i_diag_1_s) @ c_z  # (nz, n)
     lam = np.zeros((n_p * nz, n1 * n))
     xi = np.zeros((n_p * nz, n))

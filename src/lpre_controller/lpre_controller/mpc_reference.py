@@ -19,8 +19,8 @@ import casadi as ca
 import numpy as np
 
 from .constraints import StateRows
-from .mpc_problem import XZ_INDEX, MPCProblem
-from .settings import N_U, N_X, N_Z, MPCSettings, SlackGranularity, TerminalScope
+from .mpc_problem import MPCProblem
+from .settings import N_U, N_X, MPCSettings, SlackGranularity, TerminalScope
 from .solution import MPCSolution
 
 __all__ = ["ReferenceSolver"]
@@ -35,7 +35,7 @@ class ReferenceSolver:
     def __init__(self, settings: MPCSettings, rows: StateRows) -> None:
         st = settings
         self.settings = st
-        n, m, nz = N_X, N_U, N_Z
+        n, m, nz = N_X, N_U, st.n_z
         n_p, n_u = st.n_p, st.n_u
         n_s = st.n_scenarios * (2 if st.mirror_scenarios else 1)
         n1 = n_p + 1
@@ -61,7 +61,9 @@ class ReferenceSolver:
         p_p = ca.SX.sym("P", n, n)
         p_alpha = ca.SX.sym("alpha_P")
         p_bdev = ca.SX.sym("b_dev", n_r)
-        params = [p_dx0, p_z0, ca.vec(p_a), ca.vec(p_b), p_w, ca.vec(p_p), p_alpha, p_bdev]
+        p_cz = ca.SX.sym("C_z", nz, n)
+        params = [p_dx0, p_z0, ca.vec(p_a), ca.vec(p_b), p_w, ca.vec(p_p), p_alpha, p_bdev,
+                  ca.vec(p_cz)]
         self._param_sizes = [int(v.numel()) for v in params]
 
         # decision variables
@@ -84,7 +86,6 @@ class ReferenceSolver:
         s = ca.DM(np.diag(st.s_diag))
         kic = ca.DM(dt * np.diag(st.k_i_diag_1_s))
         c_rows = ca.DM(rows.c)
-        xz = list(XZ_INDEX)
 
         g_eq: list[ca.SX] = []
         g_cost: list[ca.SX] = []
@@ -107,7 +108,8 @@ class ReferenceSolver:
                 g_eq.append(v_x[i][:, k - 1] - (ca.mtimes(p_a, x_prev) + ca.mtimes(p_b, uk)
                                                 + wk))
                 if k <= n_p:
-                    g_eq.append(v_z[i][:, k - 1] - (z_prev + ca.mtimes(kic, x_prev[xz])))
+                    z_next = z_prev + ca.mtimes(kic, ca.mtimes(p_cz, x_prev))
+                    g_eq.append(v_z[i][:, k - 1] - z_next)
                     z_prev = v_z[i][:, k - 1]
                 x_prev = v_x[i][:, k - 1]
                 if k <= n_p:
@@ -158,7 +160,7 @@ class ReferenceSolver:
         return np.concatenate([
             dx0, z0, lin.a_d.ravel(order="F"), lin.b_d.ravel(order="F"),
             problem.w_steps.ravel(), problem.terminal.p.ravel(order="F"),
-            [problem.terminal.alpha_p], problem.row_b_dev,
+            [problem.terminal.alpha_p], problem.row_b_dev, problem.c_z.ravel(order="F"),
         ])
 
     def solve(self, problem: MPCProblem, dx0: np.ndarray, z0: np.ndarray,

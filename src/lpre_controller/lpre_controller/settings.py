@@ -25,6 +25,7 @@ __all__ = [
     "TerminalScope",
     "SlackGranularity",
     "SolverPath",
+    "IntegralStates",
     "MPCSettings",
     "LQRSettings",
     "PIDSettings",
@@ -63,6 +64,18 @@ class SlackGranularity(StrEnum):
 
     FAMILY = "family"
     ROW = "row"
+
+
+class IntegralStates(StrEnum):
+    """What the MPC's integral action integrates (Sec. 3.2).
+
+    X_Z: the paper's x_z = (p_CC, mdot_VCH, mdot_VCO, mdot_VGH, mdot_VGO), 5 states.
+    SETPOINTS: the four tracked quantities p_CC, MR_CC, MR_GG, MR_PI, written
+    linearly in the flows (`common.setpoint_rows`), 4 states.
+    """
+
+    X_Z = "x_z"
+    SETPOINTS = "setpoints"
 
 
 class SolverPath(StrEnum):
@@ -171,8 +184,9 @@ class MPCSettings(_FromDict):
     n_u: int = 5  # control horizon N_u [steps]; u_{N_u} is held afterwards
     q_diag: tuple[float, ...] = _Q_DEFAULT  # Q (12), >= 0
     r_diag: tuple[float, ...] = _R_DEFAULT  # R (5), > 0
-    s_diag: tuple[float, ...] = _S_PAPER  # S (5) on the integral states z, >= 0
-    k_i_diag_1_s: tuple[float, ...] = _KI_DEFAULT  # K_I (5) [1/s]: z' = K_I x_z
+    integral_states: IntegralStates = IntegralStates.X_Z
+    s_diag: tuple[float, ...] | None = None  # S on z, >= 0 (None: paper's / ones(4))
+    k_i_diag_1_s: tuple[float, ...] | None = None  # K_I [1/s]: z' = K_I x_z (None: 300)
     q_k_diag: tuple[float, ...] | None = None  # Q_K of the terminal LQR (None: Q)
     r_k_diag: tuple[float, ...] | None = None  # R_K of the terminal LQR (None: R)
     kappa_fraction: float = 0.5  # kappa = fraction * (-max Re eig(A_K)), in (0, 1)
@@ -201,9 +215,16 @@ class MPCSettings(_FromDict):
         _set(self, "q_diag", _vector("q_diag", self.q_diag, N_X, positive=True,
                                      allow_zero=True))
         _set(self, "r_diag", _vector("r_diag", self.r_diag, N_U, positive=True))
-        _set(self, "s_diag", _vector("s_diag", self.s_diag, N_Z, positive=True,
+        _set(self, "integral_states", _choice("integral_states", self.integral_states,
+                                              IntegralStates))
+        n_z = self.n_z
+        if self.s_diag is None:
+            _set(self, "s_diag", _S_PAPER if n_z == N_Z else (1.0,) * n_z)
+        if self.k_i_diag_1_s is None:
+            _set(self, "k_i_diag_1_s", (_KI_DEFAULT[0],) * n_z)
+        _set(self, "s_diag", _vector("s_diag", self.s_diag, n_z, positive=True,
                                      allow_zero=True))
-        _set(self, "k_i_diag_1_s", _vector("k_i_diag_1_s", self.k_i_diag_1_s, N_Z,
+        _set(self, "k_i_diag_1_s", _vector("k_i_diag_1_s", self.k_i_diag_1_s, n_z,
                                            positive=True, allow_zero=True))
         if self.q_k_diag is not None:
             _set(self, "q_k_diag", _vector("q_k_diag", self.q_k_diag, N_X, positive=True))
@@ -242,6 +263,11 @@ class MPCSettings(_FromDict):
         _set(self, "daqp_primal_tol", _scalar("daqp_primal_tol", self.daqp_primal_tol,
                                               hi=1e-3))
 
+
+    @property
+    def n_z(self) -> int:
+        """Number of integral states (5 for x_z, 4 for the setpoint quantities)."""
+        return N_Z if self.integral_states == IntegralStates.X_Z else 4
 
     @property
     def q_k(self) -> tuple[float, ...]:
