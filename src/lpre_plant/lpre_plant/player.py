@@ -27,7 +27,8 @@ Parameters (``--ros-args --params-file FILE`` or ``-p name:=value``):
 * ``start_delay_s`` (double, default 0): wall time to wait before the first message;
 * ``linger_s`` (double, default 1.0): wall time to stay after the last message, so
   reliable deliveries complete and late subscribers still get latched topics;
-* ``history_depth`` (int, default 0): publisher depth, 0 = the contract's depth.
+* ``history_depth`` (int, default 0): publisher depth; 0 = the contract's, raised
+  for volatile topics to hold the whole replay (see `publisher_qos`).
 
 Run: python -m lpre_plant.player --ros-args -p input:=run.mcap -p rate:=2.0
 Prints JSON lines on stdout: ``ready``, ``pass_done`` per pass, ``done``.
@@ -38,6 +39,7 @@ from __future__ import annotations
 import importlib
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -67,6 +69,7 @@ __all__ = ["Player", "PlayerSettings", "PassStats", "main", "publisher_qos", "ru
 
 _NS_PER_S = 1_000_000_000
 _DEFAULT_DEPTH = 100
+_MAX_DEPTH = 100_000
 # A publisher sees a new subscription before that subscription has matched the
 # publisher; what is sent in between a volatile subscriber never gets. So after the
 # wait for subscribers, wait this much longer [s].
@@ -127,13 +130,17 @@ class PassStats:
 
 
 def publisher_qos(
-    topic: str, recorded: Sequence[bag.OfferedQos], depth_override: int = 0
+    topic: str, recorded: Sequence[bag.OfferedQos], depth_override: int = 0, messages: int = 0
 ) -> QoSProfile:
-    """The QoS to republish ``topic`` with.
+    """The QoS to republish ``topic`` (``messages`` of it) with.
 
     Reliability and durability of the first recorded profile (the contract's,
-    or reliable volatile, when the recording has none or an unusable word);
-    depth ``depth_override``, else the contract's, else 100.
+    or reliable volatile, when the recording has none or an unusable word).
+    Depth ``depth_override``, else the contract's (100 outside the contract),
+    raised for a volatile topic to hold the whole replay (at most
+    `_MAX_DEPTH`): a fast replay outruns the acknowledgements, and a
+    keep-last writer drops unacknowledged samples when its history is full.
+    A latched topic keeps its depth, so a late subscriber gets the last value.
     """
     contract = interfaces.qos_for(topic) if _in_contract(topic) else None
     reliability = ReliabilityPolicy.RELIABLE
@@ -146,6 +153,8 @@ def publisher_qos(
         reliability = _RELIABILITY.get(recorded[0].reliability, reliability)
         durability = _DURABILITY.get(recorded[0].durability, durability)
     depth = depth_override or (contract.depth if contract is not None else _DEFAULT_DEPTH)
+    if not depth_override and durability == DurabilityPolicy.VOLATILE:
+        depth = max(depth, min(messages, _MAX_DEPTH))
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability, durability=durability
     )
@@ -188,20 +197,23 @@ class Player(Node):
         self.messages = sorted(
             bag.iter_raw(self.settings.input, self.topics), key=lambda m: m.log_time_ns
         )
+        counts = Counter(m.topic for m in self.messages)
+        depth = self.settings.history_depth
         self.publishers_: dict[str, Publisher] = {}
         for topic in self.topics:
             channel = info.channels[topic]
             self.publishers_[topic] = self.create_publisher(
                 _message_class(channel.msgtype),
                 topic,
-                publisher_qos(topic, channel.offered_qos, self.settings.history_depth),
+                publisher_qos(topic, channel.offered_qos, depth, counts[topic]),
             )
         self.clock_publisher: Publisher | None = None
         if self.settings.clock:
+            ticks = len({m.log_time_ns for m in self.messages})
             self.clock_publisher = self.create_publisher(
                 Clock,
                 interfaces.TOPIC_CLOCK,
-                publisher_qos(interfaces.TOPIC_CLOCK, (), self.settings.history_depth),
+                publisher_qos(interfaces.TOPIC_CLOCK, (), depth, ticks),
             )
         refuse_parameter_changes(self, "player parameters are fixed while playing")
         self.get_logger().info(
