@@ -80,7 +80,7 @@ DEFAULT_TOPICS: tuple[str, ...] = (interfaces.TOPIC_CLOCK, *interfaces.VECTOR_TO
 _MESSAGE_CLASSES = {bag.CLOCK_TYPE: Clock, bag.VECTOR_TYPE: Float64MultiArray}
 # After a stop is asked for: keep taking messages until none came for this long.
 _DRAIN_QUIET_S = 0.3
-_DRAIN_MAX_S = 5.0
+_DRAIN_MAX_S = 2.0
 
 
 @dataclass(frozen=True)
