@@ -114,16 +114,18 @@ def run(plant: str, seed: int, perturbation: float, ipopt_every: int, repeats: i
     }
 
 
-def report(res: dict, args: argparse.Namespace, command: str) -> str:
+def report(res: dict, args: argparse.Namespace, command: str, with_header: bool = True) -> str:
     f = res["fast_ms"]
     fc = res["fast_cpu_ms"]
     ip = res["ipopt_ms"]
-    lines = [
-        f"Command: `{command}`",
+    header = [
+        f"Command: `{command}` ({time.strftime('%Y-%m-%d')})",
         "",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python "
         f"{platform.python_version()}; load average (1, 5, 15 min) at the end "
         f"{', '.join(f'{v:.2f}' for v in os.getloadavg())}: other sessions share it.",
+    ]
+    lines = (header if with_header else []) + [
         f"Run: {res['n_steps']} steps of 10 ms (t = {T0_S} to {T1_S} s) on the "
         f"{args.plant} plant from x_r (1 + {args.perturbation} U(-1, 1)) (seed {args.seed}), "
         f"{args.repeats} repeats; final max |x - x_r| = {res['final_error']:.2e}.",
@@ -173,7 +175,9 @@ def write_docs(text: str, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--plant", choices=("linear", "fs"), default="linear")
+    parser.add_argument("--plant", choices=("linear", "fs", "both"), default="linear",
+                        help="plant between steps: ZOH linear model, f_s, or both runs "
+                             "(IPOPT timed on the first)")
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--perturbation", type=float, default=0.05,
                         help="relative size of the initial-state perturbation")
@@ -185,10 +189,16 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.repeats < 1 or args.ipopt_every < 0 or not args.perturbation >= 0.0:
         parser.error("--repeats must be >= 1, --ipopt-every >= 0, --perturbation >= 0")
-    res = run(args.plant, args.seed, args.perturbation, args.ipopt_every, args.repeats)
     command = "python scripts/bench_mpc.py " + " ".join(
         a for a in (argv if argv is not None else sys.argv[1:]) if a != "--write-docs")
-    text = report(res, args, command.strip())
+    parts = []
+    plants = ("linear", "fs") if args.plant == "both" else (args.plant,)
+    for i, plant in enumerate(plants):
+        res = run(plant, args.seed, args.perturbation, args.ipopt_every if i == 0 else 0,
+                  args.repeats)
+        parts.append(report(res, argparse.Namespace(**{**vars(args), "plant": plant}),
+                            command.strip(), with_header=i == 0))
+    text = "\n\n".join(parts)
     print(text)
     if args.write_docs:
         write_docs(text, REPO / "docs" / "benchmarks.md")

@@ -37,7 +37,7 @@ import scipy.linalg
 from .errors import SolverError
 from .mpc_problem import MPCProblem
 from .settings import N_U
-from .solution import MPCSolution, objective, terminal_values
+from .solution import MPCSolution, terminal_values
 
 __all__ = ["FastSolver", "DAQP_EXIT"]
 
@@ -151,6 +151,19 @@ class FastSolver:
         for key, val in self._settings.items():
             self._model.settings[key] = val
         self._full = np.vstack([np.eye(nv), self._a])  # simple bounds, then rows
+        # (x_0, z_0) -> (gradient of J_0, scenario constants c_i, state-row bounds)
+        n_z = problem.f_z.shape[1]
+        n_x = problem.f_x.shape[1]
+        self._step_map = np.vstack([
+            np.hstack([problem.f_x, problem.f_z]),
+            np.hstack([problem.c_x, problem.c_zz]),
+            np.hstack([-problem.n_state, np.zeros((problem.n_state.shape[0], n_z))]),
+        ])
+        self._step_off = np.concatenate([np.zeros(nu), problem.c_c, problem.b_state])
+        self._n_epi_end = nu + problem.c_c.size
+        self._xz = np.zeros(n_x + n_z)
+        self._c_scen = np.zeros(problem.c_c.size)
+        self._first_bounds = (np.zeros(N_U), np.zeros(N_U))
         self._keep: np.ndarray | None = None  # constraints fresh QPs carry (`_needed_rows`)
         self._presolve_data: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(N_U))
         self._warm_lam: np.ndarray | None = None  # active set of the last multiplier step
@@ -180,18 +193,27 @@ class FastSolver:
 
     def _vectors(self, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """QP vectors of this step: gradient f, upper and lower bounds.
+
+        One product with the stacked map of (x_0, z_0) gives the gradient of
+        J_0, the scenario constants c_i and the state-row right-hand sides.
+        """
         p = self.problem
-        nv = self._nv
+        nv, nu = self._nv, self._nu
+        xz = np.concatenate([dx0, z0])
+        vec = self._step_map @ xz + self._step_off
+        self._xz = xz
         f = self._f_const.copy()
-        f[:self._nu] = p.nominal_gradient(dx0, z0)
+        f[:nu] = vec[:nu]
+        self._c_scen = vec[nu:self._n_epi_end]
+        rhs = vec[self._n_epi_end:]
         bu = self._bu.copy()
         bl = self._bl.copy()
         lo1, hi1 = p.first_move_bounds(u_prev)
+        self._first_bounds = (lo1, hi1)
         bl[:N_U] = lo1
         bu[:N_U] = hi1
-        c = p.scenario_constants(dx0, z0)
-        bu[nv + self._rows_epi.start:nv + self._rows_epi.stop] = -c
-        rhs = p.state_rhs(dx0)
+        bu[nv + self._rows_epi.start:nv + self._rows_epi.stop] = -self._c_scen
         bu[nv + self._rows_state.start:nv + self._rows_state.stop] = rhs
         self._keep = None  # computed on first use by a fresh QP of this step
         self._presolve_data = (rhs, u_prev - p.lin.u_r)
@@ -596,15 +618,21 @@ class FastSolver:
             x = x_new
             flag = 1
         u = x[:self._nu].copy()
-        lo1, hi1 = p.first_move_bounds(u_prev)
+        lo1, hi1 = self._first_bounds
         u[:N_U] = np.clip(u[:N_U], lo1, hi1)
         slack = np.maximum(x[self._i_sig:self._i_sigt], 0.0)
-        q = terminal_values(p, dx0, u)
+        if path != "daqp":
+            q = terminal_values(p, dx0, u)
         term_slack = np.zeros(p.n_term_slack)
         np.maximum.at(term_slack, p.slack_of_term, q - alpha)
         # DAQP's fval is that of its proximal iterations when H is singular (the
-        # epigraph and slack variables enter linearly): evaluate the objective.
-        cost = objective(p, dx0, z0, u, slack, term_slack)
+        # epigraph and slack variables enter linearly): evaluate the objective,
+        # max_i J_i + penalties (as `solution.objective`, from this step's vectors).
+        xz = self._xz
+        cost = float(0.5 * u @ p.hess @ u + f[:self._nu] @ u + xz @ p.j0_form @ xz
+                     + np.max(p.g @ u + self._c_scen)
+                     + st.state_slack_penalty * np.sum(slack)
+                     + st.terminal_slack_penalty * np.sum(term_slack))
         return MPCSolution(u=u, slack=slack, term_slack=term_slack, cost=cost,
                            iterations=iters, success=True, accurate=flag == 1,
                            status_text=DAQP_EXIT.get(int(flag), str(flag)), path=path,
