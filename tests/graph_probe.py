@@ -26,6 +26,8 @@ def main() -> None:
     ap.add_argument("out")
     ap.add_argument("--reference", type=float, nargs=17, default=None)
     ap.add_argument("--seconds", type=float, default=120.0)
+    ap.add_argument("--stop-after-commands", type=int, default=0,
+                    help="stop once this many section commands came in")
     args = ap.parse_args()
     rclpy.init()
     node = rclpy.create_node("graph_probe")
@@ -40,8 +42,11 @@ def main() -> None:
     ex.add_node(node)
     print("probe ready", flush=True)
     t0 = time.monotonic()
+    want = args.stop_after_commands
     while time.monotonic() - t0 < args.seconds and not dog.stalled():
         ex.spin_once(timeout_sec=0.05)
+        if want and len(got[itf.TOPIC_SECTIONS_CMD]) >= want:
+            break
     with open(args.out, "w") as f:
         json.dump(got, f)
     print("probe done", flush=True)

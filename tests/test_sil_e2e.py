@@ -91,3 +91,48 @@ def test_killing_a_node_stops_the_graph_and_keeps_the_recording(ros_env, tmp_pat
 
     rec = read_vectors(out / "run.mcap")
     assert len(rec["/lpre/state"].t) > 10
+
+
+def test_controller_replayed_from_a_recording_repeats_its_commands(ros_env, tmp_path):
+    """Replay-in-the-loop: the controller node alone, fed the recorded reference and
+    states by the player, publishes the recorded commands."""
+    from lpre_plant.bag import read_vectors
+
+    rec_dir = tmp_path / "rec"
+    proc = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "sil.py"), "--controller",
+                             "mpc", "--seed", "2", "--out", str(rec_dir), "--no-report"],
+                            env=ros_env, cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    text, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, text
+    bag = rec_dir / "run.mcap"
+    recorded = read_vectors(bag)["/lpre/valve_sections_cmd"]
+
+    def py(*args, **kw):
+        return subprocess.Popen([sys.executable, *map(str, args)], env=ros_env, cwd=ROOT,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                **kw)
+
+    ctrl = py("-m", "lpre_controller.controller_node", "--ros-args", "-p", "controller:=mpc",
+              "-p", "seed:=2")
+    probe_out = tmp_path / "probe.json"
+    probe = py(ROOT / "tests" / "graph_probe.py", probe_out, "--seconds", "60",
+               "--stop-after-commands", str(len(recorded.t)))
+    try:
+        ref = py(ROOT / "scripts" / "replay.py", bag, "--topics", "/lpre/reference",
+                 "--wait-for-subscribers", "1", "--wait-timeout-s", "30", "--linger-s", "2")
+        assert ref.wait(60) == 0, ref.stdout.read()
+        play = py(ROOT / "scripts" / "replay.py", bag, "--topics", "/lpre/state",
+                  "--wait-for-subscribers", "2", "--wait-timeout-s", "30", "--rate", "0.5",
+                  "--start-delay-s", "0.5")
+        assert play.wait(60) == 0, play.stdout.read()
+        probe.wait(60)
+    finally:
+        for p in (ctrl, probe):
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+                p.wait(10)
+    got = np.array(json.loads(probe_out.read_text())["/lpre/valve_sections_cmd"])
+    assert len(got) == len(recorded.t)
+    assert np.array_equal(got[:, 0], recorded.t)
+    assert np.max(np.abs(got[:, 1:] - recorded.data)) < 1e-12
