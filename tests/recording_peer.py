@@ -208,7 +208,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--period-s", type=float, default=0.0005, help="wall time per tick")
     parser.add_argument("--subscribers", type=int, default=1)
     parser.add_argument("--match-timeout-s", type=float, default=20.0)
-    parser.add_argument("--settle-s", type=float, default=0.5, help="pub: wait after the match")
+    parser.add_argument("--settle-s", type=float, default=1.0, help="pub: wait after the match")
     parser.add_argument(
         "--match",
         nargs="+",

@@ -445,7 +445,7 @@ def test_recorder_records_every_message_and_finalises(tmp_path, ros_env, ros_pro
     recorder.popen.send_signal(sig)
     closed = recorder.wait_for_event("closed", 15.0)
 
-    assert stop(recorder) == 0, recorder.transcript()
+    assert recorder.popen.wait(timeout=10.0) == 0, recorder.transcript()
     assert sent == expected_counts(ticks)
     assert closed["counts"] == sent and closed["time_fallbacks"] == 0
     check_layout(output)

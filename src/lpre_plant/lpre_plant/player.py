@@ -71,9 +71,11 @@ _NS_PER_S = 1_000_000_000
 _DEFAULT_DEPTH = 100
 _MAX_DEPTH = 100_000
 # A publisher sees a new subscription before that subscription has matched the
-# publisher; what is sent in between a volatile subscriber never gets. So after the
-# wait for subscribers, wait this much longer [s].
-_MATCH_SETTLE_S = 0.3
+# publisher (each pair of endpoints on its own); what is sent in between a volatile
+# subscriber never gets. So after the wait for subscribers, wait this much longer [s].
+# 0.3 s was not enough on a loaded machine: 2 of 55 test replays lost the first
+# messages of some topics.
+_MATCH_SETTLE_S = 1.0
 # In as-fast-as-possible mode, serve the node's own events every so many messages.
 _SPIN_EVERY = 100
 _RELIABILITY = {
@@ -328,48 +330,48 @@ def run(overrides: Mapping[str, Any] | None = None, ros_args: Sequence[str] | No
 
     ``overrides`` are parameter values that win over ``ros_args``.
     """
-    with StopSignals() as stop:
-        init_rclpy("lpre_player", ros_args)
-        node: Player | None = None
-        executor = SingleThreadedExecutor()
-        status = 0
+    stop = StopSignals()
+    init_rclpy("lpre_player", ros_args)
+    node: Player | None = None
+    executor = SingleThreadedExecutor()
+    status = 0
 
-        def stopped() -> bool:
-            return stop.asked or not rclpy.ok()
+    def stopped() -> bool:
+        return stop.asked or not rclpy.ok()
 
-        try:
-            node = Player(parameter_overrides=overrides_to_parameters(overrides))
-            executor.add_node(node)
+    try:
+        node = Player(parameter_overrides=overrides_to_parameters(overrides))
+        executor.add_node(node)
+        emit_event(
+            "ready",
+            input=str(node.settings.input),
+            topics=list(node.topics),
+            clock=node.clock_publisher is not None,
+            messages=len(node.messages),
+        )
+        node.wait_for_subscribers(executor, stopped)
+        node.spin_for(executor, node.settings.start_delay_s, stopped)
+        passes = 0
+        while not stopped():
+            stats = node.play_pass(executor, stopped)
+            passes += 1
             emit_event(
-                "ready",
-                input=str(node.settings.input),
-                topics=list(node.topics),
-                clock=node.clock_publisher is not None,
-                messages=len(node.messages),
+                "pass_done",
+                index=passes,
+                published=dict(stats.published),
+                clock=stats.clock_published,
+                wall_s=stats.wall_s,
+                sim_span_s=stats.sim_span_s,
             )
-            node.wait_for_subscribers(executor, stopped)
-            node.spin_for(executor, node.settings.start_delay_s, stopped)
-            passes = 0
-            while not stopped():
-                stats = node.play_pass(executor, stopped)
-                passes += 1
-                emit_event(
-                    "pass_done",
-                    index=passes,
-                    published=dict(stats.published),
-                    clock=stats.clock_published,
-                    wall_s=stats.wall_s,
-                    sim_span_s=stats.sim_span_s,
-                )
-                if not node.settings.loop or not node.messages:
-                    break
-            node.spin_for(executor, node.settings.linger_s, stopped)
-            emit_event("done", passes=passes)
-        except RecordingError as err:
-            print(f"player: error: {err}", file=sys.stderr, flush=True)
-            status = 1
-        finally:
-            shutdown(executor, node)
+            if not node.settings.loop or not node.messages:
+                break
+        node.spin_for(executor, node.settings.linger_s, stopped)
+        emit_event("done", passes=passes)
+    except RecordingError as err:
+        print(f"player: error: {err}", file=sys.stderr, flush=True)
+        status = 1
+    finally:
+        shutdown(executor, node)
     return status
 
 

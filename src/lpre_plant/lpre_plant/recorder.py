@@ -277,27 +277,21 @@ def emit_event(event: str, **fields: object) -> None:
 
 
 class StopSignals:
-    """Within ``with``: SIGINT and SIGTERM set `asked` instead of ending the process.
+    """From its creation on, SIGINT and SIGTERM set `asked` instead of ending the process.
 
     rclpy is initialised without its own handlers, so the loop that checks
-    `asked` decides how to finish (finalise a file, stop publishing).
+    `asked` decides how to finish (finalise a file, stop publishing). The
+    handlers stay until the process ends: a second signal during the
+    shutdown does not interrupt it.
     """
 
     def __init__(self) -> None:
         self.asked = False
-        self._previous: dict[int, Any] = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
 
     def _on_signal(self, signum: int, frame: object) -> None:
         self.asked = True
-
-    def __enter__(self) -> StopSignals:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            self._previous[sig] = signal.signal(sig, self._on_signal)
-        return self
-
-    def __exit__(self, *exc_info: object) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
 
 
 def init_rclpy(name: str, ros_args: Sequence[str] | None) -> None:
@@ -324,38 +318,38 @@ def run(overrides: Mapping[str, Any] | None = None, ros_args: Sequence[str] | No
     ``overrides`` are parameter values that win over ``ros_args`` (e.g.
     ``["--ros-args", "--params-file", "rec.yaml"]``).
     """
-    with StopSignals() as stop:
-        init_rclpy("lpre_recorder", ros_args)
-        node: Recorder | None = None
-        executor = SingleThreadedExecutor()
-        status = 0
-        try:
-            node = Recorder(parameter_overrides=overrides_to_parameters(overrides))
-            executor.add_node(node)
-            emit_event("ready", output=str(node.settings.output), topics=list(node.settings.topics))
-            while not stop.asked and rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
-            node.drain(executor)
-            summary = node.close()
-            emit_event(
-                "closed",
-                output=str(summary.path),
-                message_count=summary.message_count,
-                counts=dict(summary.counts),
-                received=node.received,
-                time_fallbacks=node.time_fallbacks,
-            )
-        except RecordingError as err:
-            print(f"recorder: error: {err}", file=sys.stderr, flush=True)
-            status = 1
-        finally:
-            if node is not None:
-                try:
-                    node.close()  # a no-op after a clean close; finalises after an error
-                except (RecordingError, OSError) as err:
-                    print(f"recorder: error closing the recording: {err}", file=sys.stderr)
-                    status = status or 1
-            shutdown(executor, node)
+    stop = StopSignals()
+    init_rclpy("lpre_recorder", ros_args)
+    node: Recorder | None = None
+    executor = SingleThreadedExecutor()
+    status = 0
+    try:
+        node = Recorder(parameter_overrides=overrides_to_parameters(overrides))
+        executor.add_node(node)
+        emit_event("ready", output=str(node.settings.output), topics=list(node.settings.topics))
+        while not stop.asked and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        node.drain(executor)
+        summary = node.close()
+        emit_event(
+            "closed",
+            output=str(summary.path),
+            message_count=summary.message_count,
+            counts=dict(summary.counts),
+            received=node.received,
+            time_fallbacks=node.time_fallbacks,
+        )
+    except RecordingError as err:
+        print(f"recorder: error: {err}", file=sys.stderr, flush=True)
+        status = 1
+    finally:
+        if node is not None:
+            try:
+                node.close()  # a no-op after a clean close; finalises after an error
+            except (RecordingError, OSError) as err:
+                print(f"recorder: error closing the recording: {err}", file=sys.stderr)
+                status = status or 1
+        shutdown(executor, node)
     return status
 
 
