@@ -76,6 +76,9 @@ _MAX_DEPTH = 100_000
 # 0.3 s was not enough on a loaded machine: 2 of 55 test replays lost the first
 # messages of some topics.
 _MATCH_SETTLE_S = 1.0
+# Waits shorter than this [s] sleep instead of spinning: a spin_once with a short
+# timeout came back late enough to slow a 5x replay of 10 ms ticks by 18 %.
+_SPIN_RESOLUTION_S = 0.003
 # In as-fast-as-possible mode, serve the node's own events every so many messages.
 _SPIN_EVERY = 100
 _RELIABILITY = {
@@ -297,7 +300,10 @@ class Player(Node):
             remaining = wall - time.monotonic()
             if remaining <= 0:
                 return
-            executor.spin_once(timeout_sec=min(remaining, 0.05))
+            if remaining < _SPIN_RESOLUTION_S:
+                time.sleep(remaining)  # spin_once overshoots short timeouts
+                return
+            executor.spin_once(timeout_sec=min(remaining - _SPIN_RESOLUTION_S, 0.05))
 
     def play_pass(self, executor: SingleThreadedExecutor, stopped: Callable[[], bool]) -> PassStats:
         """Publish the selected messages once, paced by ``rate``."""
