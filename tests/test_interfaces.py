@@ -70,7 +70,7 @@ def test_registry_covers_every_vector_topic_with_its_qos():
         assert entry.topic == topic
         latched = topic == interfaces.TOPIC_REFERENCE
         assert entry.qos.transient_local is latched
-        assert entry.qos.depth == (1 if latched else 100)
+        assert entry.qos.depth == (1 if latched else 2000)
     assert interfaces.qos_for("/clock") == interfaces.CLOCK_QOS
     with pytest.raises(KeyError, match=r"unknown topic '/lpre/nope'; known topics: /clock, "):
         interfaces.qos_for("/lpre/nope")
@@ -86,7 +86,7 @@ def test_qos_specs_build_rclpy_profiles():
     assert latched.durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert latched.depth == 1
     assert data.durability == DurabilityPolicy.VOLATILE
-    assert data.depth == 100
+    assert data.depth == 2000
     for profile in (latched, data):
         assert profile.reliability == ReliabilityPolicy.RELIABLE
         assert profile.history == HistoryPolicy.KEEP_LAST

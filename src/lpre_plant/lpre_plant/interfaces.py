@@ -159,8 +159,10 @@ class QosSpec:
         )
 
 
-#: Streams: reliable, deep enough that a lockstep tick never drops a message.
-DATA_QOS = QosSpec(depth=100)
+#: Streams: reliable and deep enough to hold a whole continuous phase of ticks
+#: (1501 states), so a subscriber that stalls (a slow solve during a fast
+#: replay) loses nothing.
+DATA_QOS = QosSpec(depth=2000)
 #: /lpre/reference: latched, so a controller that starts late still gets it.
 LATCHED_QOS = QosSpec(depth=1, transient_local=True)
 #: /clock publisher; rclpy's own /clock subscription is best effort, depth 1,
