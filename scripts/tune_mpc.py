@@ -21,10 +21,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import re
 import time
 
 import numpy as np
+import yaml
 
 from lpre_controller.closed_loop import run_closed_loop
 from lpre_controller.registry import build_controller, load_tuning, tuning_file
@@ -38,6 +38,8 @@ POINTS = {"nominal": (1.0, 5.25, 6.0, 1.0), "minimum": (0.7, 5.25, 6.0, 1.0),
 SPACE = [(-1.5, 1.5), (-1.5, 1.5), (-1.5, 1.5), (-1.0, 1.0)]
 FLOW_IDX = [6, 7, 8, 9, 10, 11]
 TARGET_S = 1.9
+DEFAULT_K_I = 300.0  # lpre_controller.settings: K_I when the file leaves it out [1/s]
+N_Z_PAPER = 5  # the paper's x_z
 
 
 def settings_for(base: dict, z) -> dict:
@@ -48,7 +50,8 @@ def settings_for(base: dict, z) -> dict:
     q[FLOW_IDX] *= 10.0 ** z[1]
     s["q_diag"] = [float(v) for v in q]
     s["r_diag"] = [float(v) * 10.0 ** z[2] for v in base["r_diag"]]
-    s["k_i_diag_1_s"] = [float(v) * 10.0 ** z[3] for v in base["k_i_diag_1_s"]]
+    k_i = base.get("k_i_diag_1_s") or [DEFAULT_K_I] * N_Z_PAPER
+    s["k_i_diag_1_s"] = [float(v) * 10.0 ** z[3] for v in k_i]
     return s
 
 
@@ -68,15 +71,16 @@ def score(settings: dict, refs: dict, scaling) -> tuple[float, dict]:
 
 
 def write_tuning(settings: dict) -> None:
-    """Replace the three tuned lines of the mpc section, keeping the file's comments."""
+    """Put the three tuned fields into the mpc section, keeping the file's header."""
     path = tuning_file()
     text = path.read_text()
-    head, sep, rest = text.partition("    mpc:\n")
-    section, nxt, tail = rest.partition("\n    pid:")
+    start = text.index("lpre_controller:")
+    doc = yaml.safe_load(text[start:])
+    section = doc["lpre_controller"]["ros__parameters"]["mpc"]
     for key in ("q_diag", "r_diag", "k_i_diag_1_s"):
-        vals = ", ".join(f"{v:.6g}" for v in settings[key])
-        section = re.sub(rf"(\n      {key}: )\[[^\]]*\]", rf"\g<1>[{vals}]", "\n" + section)[1:]
-    path.write_text(head + sep + section + nxt + tail)
+        section[key] = [float(f"{v:.6g}") for v in settings[key]]
+    path.write_text(text[:start] + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None,
+                                                  width=100))
 
 
 def main() -> None:

@@ -79,7 +79,7 @@ class PlantNode(Node):
             lambda: self.pub_state.get_subscription_count() >= self.state_subscribers
             and self.count_publishers(itf.TOPIC_ANGLES) >= 1, self.ready_timeout_s)
         if ok:
-            self._spin_until(lambda: False, 0.3)  # let discovery settle both ways
+            self._spin_until(lambda: False, 1.0)  # let discovery settle both ways
         return ok
 
     def publish_tick(self, t: float) -> None:

@@ -14,8 +14,7 @@ lpre_controller:
       n_u: 5
       q_diag: [1.0, 1.0, 20.0, 1.0, 0.1, 0.1, 0.1, 5.0, 5.0, 5.0, 5.0, 0.1]
       r_diag: [1.0, 1.0, 1.0, 1.0, 1.0]
-      s_diag: [1.0, 0.1, 0.1, 0.1, 0.1]
-      k_i_diag_1_s: [300.0, 300.0, 300.0, 300.0, 300.0]
+      integral_states: x_z
       kappa_fraction: 0.5
       n_scenarios: 3
       disturbance_modulus: 0.1
