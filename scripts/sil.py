@@ -28,6 +28,7 @@ from pathlib import Path
 from lpre_controller.registry import tuning_file
 
 ROOT = Path(__file__).resolve().parent.parent
+SIL_PARAMS = ROOT / "src" / "lpre_plant" / "lpre_plant" / "config" / "sil.yaml"
 POINTS = {
     "nominal": (1.0, 5.25, 6.0, 1.0),
     "minimum": (0.7, 5.25, 6.0, 1.0),
@@ -47,6 +48,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--no-record", action="store_true", help="run without the recorder")
     ap.add_argument("--no-report", action="store_true", help="skip scripts/report.py")
     ap.add_argument("--timeout", type=float, default=120.0, help="wall-time limit of the run [s]")
+    ap.add_argument("--t-end", type=float, default=None, help="end of the run [s] (default 3)")
     return ap.parse_args(argv)
 
 
@@ -121,6 +123,8 @@ def main(argv=None) -> int:
               f"{mode}, ROS_DOMAIN_ID {dom}, output {out}/", flush=True)
         graph = Graph(env, out / "logs")
         run = {"seed": args.seed, "mode": mode}
+        if args.t_end is not None:
+            run["t_end_s"] = args.t_end
         t0 = time.monotonic()
         try:
             if not args.no_record:
@@ -129,10 +133,11 @@ def main(argv=None) -> int:
                         {"setpoint": list(setpoint)})
             graph.start("controller", ["-m", "lpre_controller.controller_node"],
                         {**run, "controller": args.controller}, params_file=tuning_file())
-            graph.start("conversion", ["-m", "lpre_plant.conversion_node"], {})
-            graph.start("actuator", ["-m", "lpre_plant.actuator_node"], run)
+            graph.start("conversion", ["-m", "lpre_plant.conversion_node"], {}, SIL_PARAMS)
+            graph.start("actuator", ["-m", "lpre_plant.actuator_node"], run, SIL_PARAMS)
             graph.start("plant", ["-m", "lpre_plant.plant_node"],
-                        {**run, "ready_state_subscribers": 1 if args.no_record else 2})
+                        {**run, "ready_state_subscribers": 1 if args.no_record else 2},
+                        SIL_PARAMS)
             plant = graph.procs["plant"]
             (out / "pids.json").write_text(
                 json.dumps({name: p.pid for name, p in graph.procs.items()}, indent=1))

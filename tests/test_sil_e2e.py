@@ -136,3 +136,19 @@ def test_controller_replayed_from_a_recording_repeats_its_commands(ros_env, tmp_
     assert len(got) == len(recorded.t)
     assert np.array_equal(got[:, 0], recorded.t)
     assert np.max(np.abs(got[:, 1:] - recorded.data)) < 1e-12
+
+
+def test_realtime_run_is_paced_by_the_wall_clock_and_counts_deadline_misses(ros_env, tmp_path):
+    from lpre_plant.bag import read_vectors
+
+    out = tmp_path / "rt"
+    proc = _sil(ros_env, out, -1, "--realtime", "--t-end", "2.0")
+    text, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, text
+    log = (out / "logs" / "plant.log").read_text()
+    wall = float(log.split("simulated in ")[1].split(" s wall")[0])
+    assert 0.5 <= wall < 1.5  # 0.5 s simulated at a real-time factor of 1 (or a bit late)
+    status = read_vectors(out / "run.mcap")["/lpre/controller_status"]
+    misses = status.data[:, list(status.names).index("deadline_miss")]
+    assert np.all(np.diff(misses) >= 0)  # a running count
+    assert "deadline miss(es)" in (out / "logs" / "controller.log").read_text()

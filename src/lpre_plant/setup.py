@@ -15,10 +15,11 @@ setup(
     version=VERSION,
     description=" ".join(MANIFEST.findtext("description").split()),
     packages=find_packages(include=[PACKAGE, PACKAGE + ".*"]),
-    package_data={PACKAGE: ["py.typed"]},
+    package_data={PACKAGE: ["py.typed", "config/*.yaml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
+        ("share/" + PACKAGE + "/config", ["lpre_plant/config/sil.yaml"]),
     ],
     python_requires=">=3.11",
     # rclpy and the message packages are ROS wheels (ros-jazzy-*), pinned in

@@ -174,13 +174,16 @@ def main(args=None) -> None:
         while rclpy.ok() and not node.watchdog.stalled():
             ex.spin_once(timeout_sec=0.1)
         if node.watchdog.stalled():
-            node.get_logger().info(
-                "the plant has left the graph (no /clock publisher); "
-                f"stopping after {node.steps} steps, {node.deadline_misses} deadline miss(es)")
+            node.get_logger().info("the plant has left the graph (no /clock publisher)")
     except KeyboardInterrupt:
         pass
     finally:
         if node is not None:
+            node.get_logger().info(
+                f"stopping after {node.steps} steps: {node.deadline_misses} deadline miss(es), "
+                f"{node.references_refused} reference(s) refused, "
+                f"{node.reference_in.rejected} malformed reference(s) and "
+                f"{node.state_in.rejected if node.state_in else 0} malformed state(s) dropped")
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
