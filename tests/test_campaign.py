@@ -2,8 +2,8 @@
 
 The end-to-end tests run scripts/campaign.py's main() on 4 seeds with a short
 window (t_end 1.7 s): once on a local Dask cluster on loopback (two worker
-processes), once on the default process pool, and check that both give the
-same runs bit for bit.
+processes), once on the default process pool, and on the first two seeds in
+this process, and check that all give the same runs bit for bit.
 """
 
 from __future__ import annotations
@@ -173,6 +173,9 @@ def dask_and_pool_runs(campaign_script, tmp_path_factory):
                                         "--scheduler", cluster.scheduler_address])
     rc_pool = campaign_script.main([*common, "--out", str(base / "pool"), "--workers", "2",
                                     "--no-plots"])
+    rc_serial = campaign_script.main([*common[:1], "2", *common[2:], "--out",
+                                      str(base / "serial"), "--serial", "--no-plots"])
+    assert rc_serial == 0
     return base, rc_dask, rc_pool
 
 
@@ -205,13 +208,15 @@ def test_dask_campaign_writes_summary_and_plots(dask_and_pool_runs):
         assert (base / "dask" / name).stat().st_size > 0
 
 
-def test_pool_and_dask_give_identical_runs(dask_and_pool_runs):
+def test_pool_dask_and_serial_give_identical_runs(dask_and_pool_runs):
     base, _, rc = dask_and_pool_runs
     assert rc == 0
     dask_runs = _summary(base / "dask")["runs"]
     pool = _summary(base / "pool")
     assert pool["executor"] == "process"
     assert pool["runs"] == dask_runs  # same seeds, same digests and KPIs, bit for bit
+    # and in this process, one by one (the first two seeds)
+    assert _summary(base / "serial")["runs"] == dask_runs[:2]
     assert all(len(r["digest"]) == 64 for r in dask_runs)
     assert not (base / "pool" / "histograms.png").exists()
 

@@ -57,6 +57,7 @@ __all__ = [
     "make_executor",
     "campaign_specs",
     "run_one",
+    "single_thread_numerics",
     "run_campaign",
     "score_run",
     "summarise",
@@ -250,10 +251,43 @@ def digest(x: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(x, dtype="<f8").tobytes()).hexdigest()
 
 
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                "BLIS_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+def single_thread_numerics() -> None:
+    """One BLAS/OpenMP thread in this process from now on (idempotent).
+
+    A threaded BLAS may sum in another order, and the MPC's active set can turn
+    a last-bit difference into a 1e-13 one in the trajectory: runs would then
+    depend on where they ran. The variables cover libraries loaded later
+    (scipy's own OpenBLAS, loaded with scipy.linalg); threadpoolctl limits the
+    ones already loaded (numpy's).
+    """
+    if _PER_PROCESS.get("single_thread"):
+        return
+    for name in _THREAD_VARS:
+        os.environ[name] = "1"
+    import scipy.linalg  # noqa: F401 - load its BLAS now, so the limit below reaches it
+
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl is in requirements.lock
+        pass
+    else:
+        threadpool_limits(1)
+    _PER_PROCESS["single_thread"] = True
+
+
 def run_one(spec: RunSpec, hold_from_s: float = HOLD_FROM_S) -> RunResult:
-    """Run spec in this process and score it; a failure is returned, not raised."""
+    """Run spec in this process and score it; a failure is returned, not raised.
+
+    The process is switched to one BLAS thread first (`single_thread_numerics`),
+    so the numbers are the same in this process, a pool worker or a Dask worker.
+    """
     from .registry import build_controller
 
+    single_thread_numerics()
     t0 = time.perf_counter()
     try:
         x_r, u_r = reference_for(spec.setpoint)
@@ -312,12 +346,7 @@ class SerialExecutor(_ContextMixin):
 
 
 def _init_pool_worker() -> None:
-    """One BLAS thread per worker process: the pool already fills the cores."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - threadpoolctl is in requirements.lock
-        return
-    threadpool_limits(1)
+    single_thread_numerics()
 
 
 class ProcessExecutor(_ContextMixin):
