@@ -7,11 +7,14 @@ optimiser (scikit-optimize gp_minimize, expected improvement) searches a few
 log-scale multipliers of the default diagonals; each evaluation runs the
 in-process closed loop at the nominal, minimum and maximum points and scores
 
-    J = sum over points of [ static errors (p_CC + the three MRs, %)
-                             + 0.2 * overshoot (%)
+    J = sum over points of [ 3 * static error of p_CC (%)
+                             + static errors of the three MRs (%)
                              + 10 * (constraint verification time - 1.9 s)+ ]
 
-(a run that never verifies its constraints scores as 1.1 s late). The best
+(a run that never verifies its constraints scores as 1.1 s late). Overshoot
+is left out: at 1.5 s the open-loop sequence leaves every run at the same
+state, so the overshoot at the minimum point is set by that state, not by
+the weights. The best
 multipliers are written into the mpc section of config/controller.yaml with
 --write. Usage: scripts/tune_mpc.py [--calls N] [--seed S] [--write]
 """
@@ -27,6 +30,7 @@ import numpy as np
 import yaml
 
 from lpre_controller.closed_loop import run_closed_loop
+from lpre_controller.errors import ControllerError, SolverError
 from lpre_controller.registry import build_controller, load_tuning, tuning_file
 from lpre_plant.kpis import compute_kpis
 from lpre_plant.scenario import RunConfig
@@ -35,7 +39,7 @@ from lpre_preproc.equilibrium import build_preprocessor
 POINTS = {"nominal": (1.0, 5.25, 6.0, 1.0), "minimum": (0.7, 5.25, 6.0, 1.0),
           "maximum": (1.2, 5.25, 6.0, 1.0)}
 # Search space: log10 multipliers of (Q pressures/speeds, Q flows, R, K_I).
-SPACE = [(-1.5, 1.5), (-1.5, 1.5), (-1.5, 1.5), (-1.0, 1.0)]
+SPACE = [(-3.0, 3.0), (-3.0, 3.0), (-3.0, 3.0), (-2.0, 2.0)]
 FLOW_IDX = [6, 7, 8, 9, 10, 11]
 TARGET_S = 1.9
 DEFAULT_K_I = 300.0  # lpre_controller.settings: K_I when the file leaves it out [1/s]
@@ -60,11 +64,12 @@ def score(settings: dict, refs: dict, scaling) -> tuple[float, dict]:
     for name, ref in refs.items():
         run = run_closed_loop(build_controller("mpc", settings), ref.x_r, ref.u_r, RunConfig())
         k = compute_kpis(run.t, run.x, run.u_samples, scaling, POINTS[name]).as_dict()
-        static = sum(k["static_error_pct"].values())
+        err = k["static_error_pct"]
+        static = 3.0 * err["p_CC"] + err["MR_CC"] + err["MR_GG"] + err["MR_PI"]
         over = k["overshoot_pct"] or 0.0
         ver = k["constraints_verified_s"]
         late = 1.1 if ver is None else max(0.0, ver - TARGET_S)
-        j = static + 0.2 * over + 10.0 * late
+        j = static + 10.0 * late
         parts[name] = {"static_sum_pct": static, "overshoot_pct": over, "verified_s": ver}
         total += j
     return total, parts
@@ -88,6 +93,8 @@ def main() -> None:
     ap.add_argument("--calls", type=int, default=30, help="closed-loop evaluations")
     ap.add_argument("--seed", type=int, default=0, help="optimiser seed")
     ap.add_argument("--write", action="store_true", help="write the best into controller.yaml")
+    ap.add_argument("--apply", type=float, nargs=4, metavar="Z", default=None,
+                    help="skip the search: write these log10 multipliers (from a logged run)")
     args = ap.parse_args()
     from skopt import gp_minimize
 
@@ -95,11 +102,18 @@ def main() -> None:
     refs = {n: pre.solve(sp) for n, sp in POINTS.items()}
     scaling = pre.model.scaling
     base = load_tuning("mpc")
+    if args.apply is not None:
+        write_tuning(settings_for(base, args.apply))
+        print(f"wrote {tuning_file()} with log10 multipliers {args.apply}")
+        return
     t0 = time.perf_counter()
     history = []
 
     def objective(z):
-        j, parts = score(settings_for(base, z), refs, scaling)
+        try:
+            j, parts = score(settings_for(base, z), refs, scaling)
+        except (ControllerError, SolverError) as err:  # weights the design cannot take
+            j, parts = math.inf, {"error": str(err)}
         history.append((list(map(float, z)), j, parts))
         print(f"{len(history):3d}  z = {np.round(z, 3)}  J = {j:.4f}", flush=True)
         return j if math.isfinite(j) else 1e6

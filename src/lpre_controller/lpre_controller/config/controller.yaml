@@ -12,8 +12,9 @@ lpre_controller:
       dt_s: 0.01
       n_p: 10
       n_u: 5
-      q_diag: [1.0, 1.0, 20.0, 1.0, 0.1, 0.1, 0.1, 5.0, 5.0, 5.0, 5.0, 0.1]
-      r_diag: [1.0, 1.0, 1.0, 1.0, 1.0]
+      q_diag: [36.6438, 36.6438, 732.875, 36.6438, 3.66438, 3.66438, 10.0, 500.0, 500.0, 500.0, 500.0,
+        10.0]
+      r_diag: [0.01, 0.01, 0.01, 0.01, 0.01]
       integral_states: x_z
       kappa_fraction: 0.5
       n_scenarios: 3
@@ -30,6 +31,7 @@ lpre_controller:
       ellipsoid_tol: 1.0e-08
       max_cuts: 30
       daqp_primal_tol: 1.0e-09
+      k_i_diag_1_s: [12.3345, 12.3345, 12.3345, 12.3345, 12.3345]
     pid:
       dt_s: 0.01
       loop_gain: [0.3, 0.3, 0.3, 0.3]
