@@ -316,7 +316,9 @@ def compute_kpis(
     violated = report.violation > 0.0
     # each sample stands for the interval up to the next one (left-point rule)
     dt = np.append(np.diff(tw), 0.0)
-    verified = verification_time(tw, report.margin)
+    # a margin below zero by rounding only (within evaluate_limits' tolerance) is held
+    margin = np.where(violated, report.margin, np.maximum(report.margin, 0.0))
+    verified = verification_time(tw, margin)
 
     return Kpis(
         settling_time_s=settling_time(tw, p_cc, p_ref, band * p_ref),
