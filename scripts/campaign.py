@@ -274,6 +274,7 @@ def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
     except ControllerError as err:
         print(f"campaign.py: {err}", file=sys.stderr)
         return 2
+    source = source_revision()  # before the runs: what they are made with
     bar = _progress(len(specs), not args.no_progress, f"{args.controller} campaign")
     n_bad = [0]
 
@@ -300,7 +301,7 @@ def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
         "executor": executor.name,
         "scheduler": args.scheduler,
         "local_cluster": args.local_cluster,
-        "source": source_revision(),
+        "source": source,
         "workers": executor.workers,
         "wall_s": wall,
         "runs_per_minute": 60.0 * len(specs) / wall,

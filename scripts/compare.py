@@ -366,6 +366,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ControllerError as err:
         print(f"compare.py: {err}", file=sys.stderr)
         return 2
+    src = source_revision()  # before the runs: what they are made with
     with executor:
         ordered = run_campaign(specs, executor)
     results = dict(zip(keys, ordered, strict=True))
@@ -381,7 +382,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     met = targets(results)
     met_md = markdown_table(["target", "measured", "met"], [list(t) for t in met])
     seed_text = "the nominal engine" if args.seed < 0 else f"dispersion seed {args.seed}"
-    src = source_revision()
     made_with = (f"commit {src['commit'][:10]}"
                  + (f" with uncommitted {', '.join(src['uncommitted'])}"
                     if src["uncommitted"] else "")) if src else "an unknown revision"

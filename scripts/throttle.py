@@ -330,6 +330,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ControllerError as err:
         print(f"throttle.py: {err}", file=sys.stderr)
         return 2
+    source = source_revision()  # before the runs: what they are made with
     scaling = engine_scaling(build_engine())
     config = RunConfig(seed=args.seed, t_end_s=args.t_end)
     runs: dict[str, ScheduledRun] = {}
@@ -358,7 +359,7 @@ def main(argv: Sequence[str] | None = None) -> int:
            "grid_p_CC_r": grid.p_cc.tolist(), "mode": args.mode, "relin_dp": args.relin_dp,
            "keep_integral": args.keep_integral, "seed": args.seed, "t_end_s": args.t_end,
            "command": "scripts/throttle.py " + " ".join(sys.argv[1:] if argv is None else argv),
-           "source": source_revision(),
+           "source": source,
            "results": results}
     (out / "throttle.json").write_text(json.dumps(jsonable(doc), indent=1) + "\n")
     figs = [plot_tracking(runs, scaling, out / "throttle_tracking.png"),
