@@ -29,7 +29,7 @@ import time
 import numpy as np
 import rclpy
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from lpre_plant import interfaces as itf
@@ -175,15 +175,17 @@ def main(args=None) -> None:
             ex.spin_once(timeout_sec=0.1)
         if node.watchdog.stalled():
             node.get_logger().info("the plant has left the graph (no /clock publisher)")
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C / SIGINT
         pass
     finally:
         if node is not None:
-            node.get_logger().info(
-                f"stopping after {node.steps} steps: {node.deadline_misses} deadline miss(es), "
-                f"{node.references_refused} reference(s) refused, "
-                f"{node.reference_in.rejected} malformed reference(s) and "
-                f"{node.state_in.rejected if node.state_in else 0} malformed state(s) dropped")
+            # printed, not logged: after a SIGINT the ROS context may be shut down
+            print(f"[lpre_controller] stopping after {node.steps} steps: "
+                  f"{node.deadline_misses} deadline miss(es), "
+                  f"{node.references_refused} reference(s) refused, "
+                  f"{node.reference_in.rejected} malformed reference(s) and "
+                  f"{node.state_in.rejected if node.state_in else 0} malformed state(s) dropped",
+                  flush=True)
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()

@@ -18,7 +18,7 @@ from __future__ import annotations
 import sys
 
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from . import interfaces as itf
@@ -85,7 +85,7 @@ def main(args=None) -> None:
             node.get_logger().info(
                 "the plant has left the graph (no /clock publisher); "
                 f"stopping after {node.ticks} ticks")
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C / SIGINT
         pass
     finally:
         if node is not None:

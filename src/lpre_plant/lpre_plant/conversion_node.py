@@ -12,7 +12,7 @@ import sys
 
 import numpy as np
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from . import interfaces as itf
@@ -55,7 +55,7 @@ def main(args=None) -> None:
         if node.watchdog.stalled():
             node.get_logger().info("the plant has left the graph (no /clock publisher); "
                                    "stopping")
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C / SIGINT
         pass
     finally:
         if node is not None:

@@ -37,10 +37,10 @@ class VectorInput:
         self.value: np.ndarray | None = None
         self.received = 0
         self.rejected = 0
-        self.sub = node.create_subscription(Float64MultiArray, topic, self._on_msg,
+        self.sub = node.create_subscription(Float64MultiArray, topic, self.on_message,
                                             itf.qos_for(topic).to_rclpy())
 
-    def _on_msg(self, msg: Float64MultiArray) -> None:
+    def on_message(self, msg: Float64MultiArray) -> None:
         try:
             t, v = itf.unpack(msg, self.names, topic=self.topic)
         except MessageError as err:

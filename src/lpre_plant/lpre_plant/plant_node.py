@@ -20,7 +20,7 @@ import time
 
 import rclpy
 from builtin_interfaces.msg import Time
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
@@ -63,6 +63,31 @@ class PlantNode(Node):
     def on_angles(self, t: float, alpha) -> None:
         self.angles[self.config.tick_index(t)] = alpha
         self.latest_angles = alpha
+
+    def _drain_angles(self) -> None:
+        """Take every valve-angle message already delivered, without the executor.
+
+        In lockstep the actuator sends a whole control period of angles at
+        once; taking them straight from the subscription skips one executor
+        pass (a wait-set rebuild, ~0.1-0.3 ms in rclpy) per tick.
+        """
+        sub = self.angles_in.sub
+        with sub.handle:
+            while True:
+                got = sub.handle.take_message(sub.msg_type, sub.raw)
+                if got is None:
+                    return
+                self.angles_in.on_message(got[0])
+
+    def _wait_for_angles(self, k: int, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self._drain_angles()
+            if k in self.angles:
+                return True
+            if time.monotonic() > deadline:
+                return False
+            self.executor_.spin_once(timeout_sec=0.005)
 
     def _spin_until(self, done, timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s
@@ -111,7 +136,7 @@ class PlantNode(Node):
             if k == cfg.n_ticks:
                 break
             if self.mode == "lockstep":
-                if not self._spin_until(lambda k=k: k in self.angles, self.input_timeout_s):
+                if not self._wait_for_angles(k, self.input_timeout_s):
                     log.error(f"no {itf.TOPIC_ANGLES} from the actuator for tick {k} "
                               f"(t = {t:.3f} s) within {self.input_timeout_s} s; stopping")
                     return 4
@@ -143,7 +168,7 @@ def main(args=None) -> None:
     try:
         node = PlantNode()
         code = node.run()
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C / SIGINT
         code = 130
     finally:
         if node is not None:
