@@ -38,6 +38,7 @@ from lpre_plant.nlss import engine_scaling
 from lpre_plant.node_support import (
     ClockWatchdog,
     VectorInput,
+    WhenMatched,
     declare_run_config,
     publish_vector,
     use_sim_time,
@@ -90,6 +91,7 @@ class ControllerNode(Node):
         self.scaling = engine_scaling(build_engine())
         self.reference_in = VectorInput(self, itf.TOPIC_REFERENCE, self.on_reference)
         self.state_in: VectorInput | None = None
+        self.ready: WhenMatched | None = None
         self.deadline_misses = 0
         self.steps = 0
 
@@ -115,9 +117,14 @@ class ControllerNode(Node):
         self.controller.set_reference(ref, self.u_prev)
         self.get_logger().info(f"reference received (t = {t:.3f} s): p_CC_r {ref[2]:.4f}; "
                                "re-linearised")
-        if self.state_in is None:  # ready: only now does the plant see us listening
-            on_state = self.on_state if self.mode == "lockstep" else None
-            self.state_in = VectorInput(self, itf.TOPIC_STATE, on_state)
+        if self.state_in is None and self.ready is None:
+            # listen to the plant only once the conversion hears us: the plant
+            # starts when it sees this subscription, so the chain is complete
+            self.ready = WhenMatched(self, self.pub_cmd, self.on_conversion_listening)
+
+    def on_conversion_listening(self) -> None:
+        on_state = self.on_state if self.mode == "lockstep" else None
+        self.state_in = VectorInput(self, itf.TOPIC_STATE, on_state)
 
     def on_state(self, t: float, x) -> None:
         if self.config.is_control_tick(self.config.tick_index(t)):

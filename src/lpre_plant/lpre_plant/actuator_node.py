@@ -25,6 +25,7 @@ from . import interfaces as itf
 from .node_support import (
     ClockWatchdog,
     VectorInput,
+    WhenMatched,
     declare_run_config,
     publish_vector,
     vector_publisher,
@@ -45,10 +46,14 @@ class ActuatorNode(Node):
             self, float(self.declare_parameter("clock_timeout_s", 1.0).value))
         self.servo, self.cmd = servo_at_start(self.config)
         self.pub = vector_publisher(self, itf.TOPIC_ANGLES)
-        self.cmd_in = VectorInput(self, itf.TOPIC_ANGLES_CMD, self.on_command)
+        self.cmd_in: VectorInput | None = None
+        self.ready = WhenMatched(self, self.pub, self.on_plant_listening)
         if self.mode == "realtime":  # lockstep needs no state: the commands drive it
             self.state_in = VectorInput(self, itf.TOPIC_STATE, self.on_state)
         self.ticks = 0
+
+    def on_plant_listening(self) -> None:
+        self.cmd_in = VectorInput(self, itf.TOPIC_ANGLES_CMD, self.on_command)
 
     def on_command(self, t: float, alpha_cmd) -> None:
         self.cmd = alpha_cmd

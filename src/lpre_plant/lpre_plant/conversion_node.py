@@ -16,7 +16,13 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from . import interfaces as itf
-from .node_support import ClockWatchdog, VectorInput, publish_vector, vector_publisher
+from .node_support import (
+    ClockWatchdog,
+    VectorInput,
+    WhenMatched,
+    publish_vector,
+    vector_publisher,
+)
 from .valves import angles_from_sections, section_max
 
 __all__ = ["ConversionNode", "main"]
@@ -31,6 +37,10 @@ class ConversionNode(Node):
             self, float(self.declare_parameter("clock_timeout_s", 1.0).value))
         self.pub = vector_publisher(self, itf.TOPIC_ANGLES_CMD)
         self.saturated = 0
+        self.sections_in: VectorInput | None = None
+        self.ready = WhenMatched(self, self.pub, self.on_actuator_listening)
+
+    def on_actuator_listening(self) -> None:
         self.sections_in = VectorInput(self, itf.TOPIC_SECTIONS_CMD, self.on_sections)
 
     def on_sections(self, t: float, u) -> None:

@@ -21,7 +21,7 @@ from .errors import MessageError
 from .scenario import RunConfig
 
 __all__ = ["VectorInput", "publish_vector", "declare_run_config", "ClockWatchdog",
-           "vector_publisher"]
+           "vector_publisher", "WhenMatched"]
 
 
 class VectorInput:
@@ -52,6 +52,27 @@ class VectorInput:
         self.received += 1
         if self.on_value is not None:
             self.on_value(t, v)
+
+
+class WhenMatched:
+    """Calls `then()` once `publisher` has at least one matched subscription.
+
+    The graph gets ready from the plant backwards: a node subscribes to its
+    input only after its output is heard, so once the plant sees the
+    controller listening to /lpre/state, every hop down to the plant is
+    matched and no command of the first tick can be lost.
+    """
+
+    def __init__(self, node: Node, publisher, then: Callable[[], None],
+                 period_s: float = 0.05) -> None:
+        self.publisher, self.then, self.done = publisher, then, False
+        self.timer = node.create_timer(period_s, self._check, clock=rclpy.clock.Clock())
+
+    def _check(self) -> None:
+        if not self.done and self.publisher.get_subscription_count() >= 1:
+            self.done = True
+            self.timer.cancel()
+            self.then()
 
 
 def vector_publisher(node: Node, topic: str):

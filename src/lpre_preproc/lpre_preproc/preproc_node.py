@@ -162,8 +162,8 @@ def main(args=None) -> None:
         while rclpy.ok() and not (node.stop_with_clock and node.watchdog.stalled()):
             ex.spin_once(timeout_sec=0.1)
         if node.watchdog.stalled():
-            node.get_logger().info(f"/clock stopped at t = {node.watchdog.sim_time:.3f} s "
-                                   "(plant gone); stopping")
+            node.get_logger().info("the plant has left the graph (no /clock publisher); "
+                                   "stopping")
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as err:  # SetpointError, or a bad start-up parameter
