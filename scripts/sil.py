@@ -122,7 +122,8 @@ def main(argv=None) -> int:
         print(f"sil: controller {args.controller}, setpoint {setpoint}, seed {args.seed}, "
               f"{mode}, ROS_DOMAIN_ID {dom}, output {out}/", flush=True)
         graph = Graph(env, out / "logs")
-        run = {"seed": args.seed, "mode": mode}
+        # every output is heard by the recorder too: nodes wait for it before starting
+        run = {"seed": args.seed, "mode": mode, "extra_subscribers": 0 if args.no_record else 1}
         if args.t_end is not None:
             run["t_end_s"] = args.t_end
         t0 = time.monotonic()
@@ -133,7 +134,8 @@ def main(argv=None) -> int:
                         {"setpoint": list(setpoint)})
             graph.start("controller", ["-m", "lpre_controller.controller_node"],
                         {**run, "controller": args.controller}, params_file=tuning_file())
-            graph.start("conversion", ["-m", "lpre_plant.conversion_node"], {}, SIL_PARAMS)
+            graph.start("conversion", ["-m", "lpre_plant.conversion_node"],
+                        {"extra_subscribers": run["extra_subscribers"]}, SIL_PARAMS)
             graph.start("actuator", ["-m", "lpre_plant.actuator_node"], run, SIL_PARAMS)
             graph.start("plant", ["-m", "lpre_plant.plant_node"],
                         {**run, "ready_state_subscribers": 1 if args.no_record else 2},

@@ -34,9 +34,14 @@ def test_run_sil_nominal_mpc_writes_recording_kpis_and_plots(ros_env, tmp_path):
 
     with AnyReader([out / "run.mcap"]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
+    # nothing lost: every message the graph published in the run is in the file
     assert counts["/lpre/state"] == 1501  # every tick from 1.5 s to 3 s
-    assert counts["/lpre/valve_sections_cmd"] >= 150
-    assert counts["/clock"] >= 1501
+    assert counts["/clock"] == 1501
+    assert counts["/lpre/valve_angles"] == 1500  # one per integrated tick
+    for topic in ("/lpre/valve_sections_cmd", "/lpre/valve_angles_cmd",
+                  "/lpre/controller_status", "/lpre/outputs"):
+        assert counts[topic] == 151, topic  # every 10 ms, t_end included
+    assert counts["/lpre/reference"] == 1
 
 
 def _sil(env, out: Path, seed: int, *extra: str) -> subprocess.Popen:

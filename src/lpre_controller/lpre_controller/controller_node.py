@@ -39,6 +39,7 @@ from lpre_plant.node_support import (
     ClockWatchdog,
     VectorInput,
     WhenMatched,
+    declare_extra_subscribers,
     declare_run_config,
     publish_vector,
     use_sim_time,
@@ -92,6 +93,7 @@ class ControllerNode(Node):
         self.reference_in = VectorInput(self, itf.TOPIC_REFERENCE, self.on_reference)
         self.state_in: VectorInput | None = None
         self.ready: WhenMatched | None = None
+        self.extra = declare_extra_subscribers(self)
         self.deadline_misses = 0
         self.steps = 0
 
@@ -120,7 +122,9 @@ class ControllerNode(Node):
         if self.state_in is None and self.ready is None:
             # listen to the plant only once the conversion hears us: the plant
             # starts when it sees this subscription, so the chain is complete
-            self.ready = WhenMatched(self, self.pub_cmd, self.on_conversion_listening)
+            self.ready = WhenMatched(
+                self, [(self.pub_cmd, 1 + self.extra), (self.pub_status, self.extra)],
+                self.on_conversion_listening)
 
     def on_conversion_listening(self) -> None:
         on_state = self.on_state if self.mode == "lockstep" else None

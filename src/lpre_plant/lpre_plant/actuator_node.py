@@ -26,6 +26,7 @@ from .node_support import (
     ClockWatchdog,
     VectorInput,
     WhenMatched,
+    declare_extra_subscribers,
     declare_run_config,
     publish_vector,
     vector_publisher,
@@ -47,7 +48,8 @@ class ActuatorNode(Node):
         self.servo, self.cmd = servo_at_start(self.config)
         self.pub = vector_publisher(self, itf.TOPIC_ANGLES)
         self.cmd_in: VectorInput | None = None
-        self.ready = WhenMatched(self, self.pub, self.on_plant_listening)
+        extra = declare_extra_subscribers(self)
+        self.ready = WhenMatched(self, [(self.pub, 1 + extra)], self.on_plant_listening)
         if self.mode == "realtime":  # lockstep needs no state: the commands drive it
             self.state_in = VectorInput(self, itf.TOPIC_STATE, self.on_state)
         self.ticks = 0

@@ -20,6 +20,7 @@ from .node_support import (
     ClockWatchdog,
     VectorInput,
     WhenMatched,
+    declare_extra_subscribers,
     publish_vector,
     vector_publisher,
 )
@@ -38,7 +39,8 @@ class ConversionNode(Node):
         self.pub = vector_publisher(self, itf.TOPIC_ANGLES_CMD)
         self.saturated = 0
         self.sections_in: VectorInput | None = None
-        self.ready = WhenMatched(self, self.pub, self.on_actuator_listening)
+        extra = declare_extra_subscribers(self)
+        self.ready = WhenMatched(self, [(self.pub, 1 + extra)], self.on_actuator_listening)
 
     def on_actuator_listening(self) -> None:
         self.sections_in = VectorInput(self, itf.TOPIC_SECTIONS_CMD, self.on_sections)

@@ -21,7 +21,7 @@ from .errors import MessageError
 from .scenario import RunConfig
 
 __all__ = ["VectorInput", "publish_vector", "declare_run_config", "ClockWatchdog",
-           "vector_publisher", "WhenMatched"]
+           "vector_publisher", "WhenMatched", "declare_extra_subscribers"]
 
 
 class VectorInput:
@@ -55,24 +55,30 @@ class VectorInput:
 
 
 class WhenMatched:
-    """Calls `then()` once `publisher` has at least one matched subscription.
+    """Calls `then()` once every (publisher, n) has at least n matched subscriptions.
 
     The graph gets ready from the plant backwards: a node subscribes to its
-    input only after its output is heard, so once the plant sees the
-    controller listening to /lpre/state, every hop down to the plant is
-    matched and no command of the first tick can be lost.
+    input only after its outputs are heard (by the next node, and by the
+    recorder when one runs: parameter `extra_subscribers`), so once the plant
+    sees the controller listening to /lpre/state, every hop down to the plant
+    is matched and no message of the first tick can be lost.
     """
 
-    def __init__(self, node: Node, publisher, then: Callable[[], None],
-                 period_s: float = 0.05) -> None:
-        self.publisher, self.then, self.done = publisher, then, False
+    def __init__(self, node: Node, wants: Sequence[tuple[object, int]],
+                 then: Callable[[], None], period_s: float = 0.05) -> None:
+        self.wants, self.then, self.done = list(wants), then, False
         self.timer = node.create_timer(period_s, self._check, clock=rclpy.clock.Clock())
 
     def _check(self) -> None:
-        if not self.done and self.publisher.get_subscription_count() >= 1:
+        if not self.done and all(p.get_subscription_count() >= n for p, n in self.wants):
             self.done = True
             self.timer.cancel()
             self.then()
+
+
+def declare_extra_subscribers(node: Node) -> int:
+    """Listeners of every output besides the next node (1 when the recorder runs)."""
+    return int(node.declare_parameter("extra_subscribers", 0).value)
 
 
 def vector_publisher(node: Node, topic: str):

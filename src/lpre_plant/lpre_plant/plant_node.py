@@ -25,7 +25,13 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from . import interfaces as itf
-from .node_support import VectorInput, declare_run_config, publish_vector, vector_publisher
+from .node_support import (
+    VectorInput,
+    declare_extra_subscribers,
+    declare_run_config,
+    publish_vector,
+    vector_publisher,
+)
 from .scenario import plant_at_start
 
 __all__ = ["PlantNode", "main"]
@@ -49,6 +55,7 @@ class PlantNode(Node):
         self.ready_timeout_s = float(self.declare_parameter("ready_timeout_s", 30.0).value)
         self.state_subscribers = int(self.declare_parameter("ready_state_subscribers", 1).value)
         self.realtime_factor = float(self.declare_parameter("realtime_factor", 1.0).value)
+        self.extra = declare_extra_subscribers(self)
         self.plant, servo = plant_at_start(self.config)
         self.pub_clock = self.create_publisher(Clock, itf.TOPIC_CLOCK,
                                                itf.qos_for(itf.TOPIC_CLOCK).to_rclpy())
@@ -102,6 +109,8 @@ class PlantNode(Node):
         /lpre/state and the actuator publishes /lpre/valve_angles."""
         ok = self._spin_until(
             lambda: self.pub_state.get_subscription_count() >= self.state_subscribers
+            and self.pub_clock.get_subscription_count() >= self.extra
+            and self.pub_outputs.get_subscription_count() >= self.extra
             and self.count_publishers(itf.TOPIC_ANGLES) >= 1, self.ready_timeout_s)
         if ok:
             self._spin_until(lambda: False, 1.0)  # let discovery settle both ways
