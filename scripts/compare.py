@@ -345,7 +345,9 @@ def record_cases(cases: Sequence[str], seed: int, out: Path,
             a = kpi_value(ours, key)
             b = rec["static_error_pct"][key.split(".")[1]] if key.startswith("static") \
                 else rec.get(key)
-            if a is None or b is None:
+            if a is None and b is None:
+                diffs.append(f"{key} undefined in both")
+            elif a is None or b is None:
                 diffs.append(f"{key} {a} vs {b}")
             else:
                 diffs.append(f"{key} {abs(a - b):.2g}")
