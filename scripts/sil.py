@@ -84,19 +84,19 @@ class Graph:
         self.procs[name] = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT,
                                             cwd=ROOT, start_new_session=True)
 
-    def stop(self, name: str, grace_s: float = 5.0) -> int | None:
-        p = self.procs[name]
+    def stop_all(self, grace_s: float = 5.0) -> None:
+        """Stop every process by its PID, all at once: SIGINT, then SIGTERM, then SIGKILL."""
         for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
-            if p.poll() is not None:
-                break
-            os.kill(p.pid, sig)
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                p.wait(wait)
-        return p.poll()
-
-    def stop_all(self) -> None:
-        for name in reversed(list(self.procs)):
-            self.stop(name)
+            alive = [p for p in self.procs.values() if p.poll() is None]
+            for p in alive:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(p.pid, sig)
+            deadline = time.monotonic() + wait
+            for p in alive:
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    p.wait(max(0.0, deadline - time.monotonic()))
+            if all(p.poll() is not None for p in self.procs.values()):
+                return
 
     def first_failure(self) -> tuple[str, int] | None:
         for name, p in self.procs.items():
