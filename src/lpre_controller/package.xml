@@ -14,6 +14,7 @@
   <!-- Python-only dependencies without a rosdep key (casadi, daqp, ...) come from
        requirements.lock at the repository root. -->
   <exec_depend>lpre_plant</exec_depend>
+  <exec_depend>lpre_preproc</exec_depend>  <!-- campaigns and scripts build references -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
