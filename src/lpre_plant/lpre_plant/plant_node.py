@@ -56,6 +56,8 @@ class PlantNode(Node):
         self.state_subscribers = int(self.declare_parameter("ready_state_subscribers", 1).value)
         self.realtime_factor = float(self.declare_parameter("realtime_factor", 1.0).value)
         self.extra = declare_extra_subscribers(self)
+        # realtime: the controller's 10 ms timer runs on /clock, so it must hear it
+        self.clock_users = 1 if self.mode == "realtime" else 0
         self.plant, servo = plant_at_start(self.config)
         self.pub_clock = self.create_publisher(Clock, itf.TOPIC_CLOCK,
                                                itf.qos_for(itf.TOPIC_CLOCK).to_rclpy())
@@ -109,7 +111,7 @@ class PlantNode(Node):
         /lpre/state and the actuator publishes /lpre/valve_angles."""
         ok = self._spin_until(
             lambda: self.pub_state.get_subscription_count() >= self.state_subscribers
-            and self.pub_clock.get_subscription_count() >= self.extra
+            and self.pub_clock.get_subscription_count() >= self.extra + self.clock_users
             and self.pub_outputs.get_subscription_count() >= self.extra
             and self.count_publishers(itf.TOPIC_ANGLES) >= 1, self.ready_timeout_s)
         if ok:
