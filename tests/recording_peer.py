@@ -23,6 +23,7 @@ monotonic arrival time ``wall``; ``done`` with the count when stopped.
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
 import signal
 import sys
@@ -81,6 +82,9 @@ def emit(event: str, **fields: object) -> None:
     print(json.dumps({"event": event, **fields}), flush=True)
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
 class Stopper:
     """Turns SIGINT/SIGTERM into a flag."""
 
@@ -88,6 +92,9 @@ class Stopper:
         self.asked = False
         signal.signal(signal.SIGINT, self.on_signal)
         signal.signal(signal.SIGTERM, self.on_signal)
+        # CPython restores the default actions while it finalises; a stop
+        # landing then must not turn a clean exit into "killed by SIGINT".
+        atexit.register(lambda: [signal.signal(s, signal.SIG_IGN) for s in STOP_SIGNALS])
 
     def on_signal(self, signum: int, frame: object) -> None:
         self.asked = True
@@ -190,12 +197,24 @@ def run_pub(args: argparse.Namespace, stopper: Stopper, executor: SingleThreaded
     return 0
 
 
+def drain(node: Listener, executor: SingleThreadedExecutor, quiet_s: float = 0.5) -> None:
+    """Asked to stop, take what is still queued: a loaded machine may lag the
+    publisher by a second or more, and what is in the reader's history was delivered."""
+    deadline = time.monotonic() + 4.0  # inside the 5 s the tests give a SIGINT
+    last, quiet_since = node.received, time.monotonic()
+    while time.monotonic() < deadline and time.monotonic() - quiet_since < quiet_s:
+        executor.spin_once(timeout_sec=0.05)
+        if node.received != last:
+            last, quiet_since = node.received, time.monotonic()
+
+
 def run_sub(args: argparse.Namespace, stopper: Stopper, executor: SingleThreadedExecutor) -> int:
     node = Listener(args.topics)
     executor.add_node(node)
     emit("ready", role="sub")
     while not stopper.asked:
         executor.spin_once(timeout_sec=0.05)
+    drain(node, executor)
     emit("done", role="sub", count=node.received)
     node.destroy_node()
     return 0

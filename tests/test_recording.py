@@ -556,6 +556,7 @@ def start_listener(ros_processes, env, topics):
 def replay(ros_processes, env, recording: Path, *args: str):
     player = ros_processes([REPLAY, recording, "--wait-for-subscribers", "1", *args], env)
     done = player.wait_for_event("done", START_TIMEOUT_S)
+    player.popen.wait(timeout=START_TIMEOUT_S)  # it ends by itself after "done"
     assert stop(player) == 0, player.transcript()
     return player, done
 

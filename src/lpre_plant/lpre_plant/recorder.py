@@ -31,6 +31,7 @@ stdout: ``ready`` once subscribed, ``closed`` with the counts when done.
 
 from __future__ import annotations
 
+import atexit
 import json
 import signal
 import sys
@@ -276,19 +277,27 @@ def emit_event(event: str, **fields: object) -> None:
     print(json.dumps({"event": event, **fields}), flush=True)
 
 
+def _ignore_stop_signals() -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+
+
 class StopSignals:
     """From its creation on, SIGINT and SIGTERM set `asked` instead of ending the process.
 
     rclpy is initialised without its own handlers, so the loop that checks
     `asked` decides how to finish (finalise a file, stop publishing). The
     handlers stay until the process ends: a second signal during the
-    shutdown does not interrupt it.
+    shutdown does not interrupt it. At exit they become "ignore", because
+    CPython puts the default action back while it finalises, and a signal
+    landing then would kill a process that has already finished cleanly.
     """
 
     def __init__(self) -> None:
         self.asked = False
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._on_signal)
+        atexit.register(_ignore_stop_signals)
 
     def _on_signal(self, signum: int, frame: object) -> None:
         self.asked = True
