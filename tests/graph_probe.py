@@ -47,6 +47,13 @@ def main() -> None:
         ex.spin_once(timeout_sec=0.05)
         if want and len(got[itf.TOPIC_SECTIONS_CMD]) >= want:
             break
+    # take what is still queued (a loaded machine may lag the graph): until quiet
+    count, quiet_since = -1, time.monotonic()
+    while time.monotonic() - quiet_since < 0.3:
+        ex.spin_once(timeout_sec=0.05)
+        now = sum(len(v) for v in got.values())
+        if now != count:
+            count, quiet_since = now, time.monotonic()
     with open(args.out, "w") as f:
         json.dump(got, f)
     print("probe done", flush=True)

@@ -34,9 +34,12 @@ def start_graph(start, env, tmp: Path, seed: int, controller: str = "mpc"):
     probe = start([HERE / "graph_probe.py", probe_out, "--reference", *ref], env)
     probe.wait_for_line(lambda s: "probe ready" in s, 30)
     run = dict(seed=seed, t_end_s=T_END)
-    start(["-m", "lpre_controller.controller_node", *params(controller=controller, **run)], env)
-    start(["-m", "lpre_plant.conversion_node"], env)
-    start(["-m", "lpre_plant.actuator_node", *params(**run)], env)
+    # the probe listens to every output, so each relay node waits for it too
+    # (extra_subscribers, as for the recorder) before it subscribes to its input
+    start(["-m", "lpre_controller.controller_node",
+           *params(controller=controller, extra_subscribers=1, **run)], env)
+    start(["-m", "lpre_plant.conversion_node", *params(extra_subscribers=1)], env)
+    start(["-m", "lpre_plant.actuator_node", *params(extra_subscribers=1, **run)], env)
     # subscribers of /lpre/state: controller, probe
     plant = start(["-m", "lpre_plant.plant_node", *params(ready_state_subscribers=2, **run)], env)
     return plant, probe, probe_out

@@ -29,7 +29,7 @@ import time
 import numpy as np
 import rclpy
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from lpre_plant import interfaces as itf
@@ -42,6 +42,7 @@ from lpre_plant.node_support import (
     declare_extra_subscribers,
     declare_run_config,
     publish_vector,
+    spin_until,
     use_sim_time,
     vector_publisher,
 )
@@ -180,10 +181,9 @@ def main(args=None) -> None:
     node = None
     try:
         node = ControllerNode()
-        ex = SingleThreadedExecutor()
-        ex.add_node(node)
-        while rclpy.ok() and not node.watchdog.stalled():
-            ex.spin_once(timeout_sec=0.1)
+        # lockstep: the 1 kHz states are pumped; realtime: the 10 ms timer needs the executor
+        spin_until(node, node.watchdog.stalled,
+                   {itf.TOPIC_STATE} if node.mode == "lockstep" else None)
         if node.watchdog.stalled():
             node.get_logger().info("the plant has left the graph (no /clock publisher)")
     except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C / SIGINT

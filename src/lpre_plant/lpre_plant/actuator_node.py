@@ -18,7 +18,7 @@ from __future__ import annotations
 import sys
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from . import interfaces as itf
@@ -29,6 +29,7 @@ from .node_support import (
     declare_extra_subscribers,
     declare_run_config,
     publish_vector,
+    spin_until,
     vector_publisher,
 )
 from .scenario import servo_at_start
@@ -84,10 +85,7 @@ def main(args=None) -> None:
     node = None
     try:
         node = ActuatorNode()
-        ex = SingleThreadedExecutor()
-        ex.add_node(node)
-        while rclpy.ok() and not node.watchdog.stalled():
-            ex.spin_once(timeout_sec=0.1)
+        spin_until(node, node.watchdog.stalled, {itf.TOPIC_ANGLES_CMD, itf.TOPIC_STATE})
         if node.watchdog.stalled():
             node.get_logger().info(
                 "the plant has left the graph (no /clock publisher); "

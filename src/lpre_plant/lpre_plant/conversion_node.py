@@ -12,7 +12,7 @@ import sys
 
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from . import interfaces as itf
@@ -22,6 +22,7 @@ from .node_support import (
     WhenMatched,
     declare_extra_subscribers,
     publish_vector,
+    spin_until,
     vector_publisher,
 )
 from .valves import angles_from_sections, section_max
@@ -60,10 +61,7 @@ def main(args=None) -> None:
     node = None
     try:
         node = ConversionNode()
-        ex = SingleThreadedExecutor()
-        ex.add_node(node)
-        while rclpy.ok() and not node.watchdog.stalled():
-            ex.spin_once(timeout_sec=0.1)
+        spin_until(node, node.watchdog.stalled, {itf.TOPIC_SECTIONS_CMD})
         if node.watchdog.stalled():
             node.get_logger().info("the plant has left the graph (no /clock publisher); "
                                    "stopping")

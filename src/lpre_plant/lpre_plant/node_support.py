@@ -8,20 +8,23 @@ settings, and translate topics with `VectorInput` / `publish_vector`.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 
 import numpy as np
+import rclpy
 import rclpy.clock
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
 from . import interfaces as itf
 from .errors import MessageError
+from .input_pump import InputPump
 from .scenario import RunConfig
 
 __all__ = ["VectorInput", "publish_vector", "declare_run_config", "ClockWatchdog",
-           "vector_publisher", "WhenMatched", "declare_extra_subscribers"]
+           "vector_publisher", "WhenMatched", "declare_extra_subscribers", "spin_until"]
 
 
 class VectorInput:
@@ -131,3 +134,21 @@ class ClockWatchdog:
 def use_sim_time(node: Node) -> None:
     """Run the node's clock on /clock (the plant's simulation time)."""
     node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+
+
+def spin_until(node: Node, stopped: Callable[[], bool],
+               pumped_topics: Collection[str] | None = None, timeout_s: float = 0.1) -> None:
+    """Serve `node` until rclpy shuts down or `stopped()` is true.
+
+    pumped_topics: its subscriptions on these topics (the per-tick ones) are
+    served by an `InputPump`, the rest by the executor; None: all by the executor.
+    """
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    if pumped_topics is None:
+        while rclpy.ok() and not stopped():
+            executor.spin_once(timeout_sec=timeout_s)
+        return
+    pump = InputPump(node, executor, pumped_topics)
+    while rclpy.ok() and not stopped():
+        pump.spin_once(timeout_s)

@@ -25,6 +25,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from . import interfaces as itf
+from .input_pump import InputPump
 from .node_support import (
     VectorInput,
     declare_extra_subscribers,
@@ -68,35 +69,21 @@ class PlantNode(Node):
         self.angles_in = VectorInput(self, itf.TOPIC_ANGLES, self.on_angles)
         self.executor_ = SingleThreadedExecutor()
         self.executor_.add_node(self)
+        self.pump = InputPump(self, self.executor_, {itf.TOPIC_ANGLES})
 
     def on_angles(self, t: float, alpha) -> None:
         self.angles[self.config.tick_index(t)] = alpha
         self.latest_angles = alpha
 
-    def _drain_angles(self) -> None:
-        """Take every valve-angle message already delivered, without the executor.
-
-        In lockstep the actuator sends a whole control period of angles at
-        once; taking them straight from the subscription skips one executor
-        pass (a wait-set rebuild, ~0.1-0.3 ms in rclpy) per tick.
-        """
-        sub = self.angles_in.sub
-        with sub.handle:
-            while True:
-                got = sub.handle.take_message(sub.msg_type, sub.raw)
-                if got is None:
-                    return
-                self.angles_in.on_message(got[0])
-
     def _wait_for_angles(self, k: int, timeout_s: float) -> bool:
+        """Lockstep: until the angles stamped for tick k are in (served by the pump:
+        the actuator sends a whole control period of them at once)."""
         deadline = time.monotonic() + timeout_s
-        while True:
-            self._drain_angles()
-            if k in self.angles:
-                return True
+        while k not in self.angles:
             if time.monotonic() > deadline:
                 return False
-            self.executor_.spin_once(timeout_sec=0.005)
+            self.pump.spin_once(0.005)
+        return True
 
     def _spin_until(self, done, timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s

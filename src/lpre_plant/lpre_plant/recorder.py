@@ -60,6 +60,7 @@ from std_msgs.msg import Float64MultiArray
 
 from . import __version__, bag, interfaces
 from .errors import MessageError, RecordingError
+from .input_pump import InputPump
 
 __all__ = [
     "DEFAULT_TOPICS",
@@ -251,14 +252,14 @@ class Recorder(Node):
         if not self._writer.closed:
             self._writer.flush()
 
-    def drain(self, executor: SingleThreadedExecutor) -> None:
+    def drain(self, pump: InputPump) -> None:
         """Take the messages still queued: spin until none came for a short while."""
         deadline = time.monotonic() + _DRAIN_MAX_S
         self.last_message_wall = time.monotonic()
         while time.monotonic() < deadline:
             if time.monotonic() - self.last_message_wall > _DRAIN_QUIET_S:
                 return
-            executor.spin_once(timeout_sec=0.02)
+            pump.spin_once(0.02)
 
     def close(self) -> bag.BagSummary:
         """Finalise the recording (metadata record, summary); idempotent."""
@@ -335,10 +336,13 @@ def run(overrides: Mapping[str, Any] | None = None, ros_args: Sequence[str] | No
     try:
         node = Recorder(parameter_overrides=overrides_to_parameters(overrides))
         executor.add_node(node)
+        # every recorded topic is served from a bare wait set (about a third of
+        # the executor's cost per message); timers and services by the executor
+        pump = InputPump(node, executor)
         emit_event("ready", output=str(node.settings.output), topics=list(node.settings.topics))
         while not stop.asked and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-        node.drain(executor)
+            pump.spin_once(0.1)
+        node.drain(pump)
         summary = node.close()
         emit_event(
             "closed",

@@ -25,11 +25,11 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from lpre_plant import interfaces as itf
+from lpre_plant.input_pump import LatestClock
 from lpre_plant.node_support import (
     ClockWatchdog,
     VectorInput,
     publish_vector,
-    use_sim_time,
     vector_publisher,
 )
 
@@ -65,7 +65,8 @@ class PreprocNode(Node):
 
     def __init__(self) -> None:
         super().__init__("lpre_preproc")
-        use_sim_time(self)
+        # stamps references with simulation time, read only when it publishes
+        self.sim_clock = LatestClock(self)
         setpoint = self.declare_parameter(
             "setpoint", list(NOMINAL_SETPOINT.as_array().tolist()),
             ParameterDescriptor(description="[p_CC_r, MR_PI_r, MR_CC_r, MR_GG_r]; setting it "
@@ -140,7 +141,7 @@ class PreprocNode(Node):
             self.get_logger().error(f"/lpre/setpoint at t = {t:.3f} s refused: {result.reason}")
 
     def _publish(self) -> None:
-        t = self.get_clock().now().nanoseconds * 1e-9
+        t = self.sim_clock.now_s() or 0.0  # 0 before the plant's first /clock
         publish_vector(self.pub, t, self.reference.as_vector(), itf.TOPIC_REFERENCE)
         self.published += 1
         ref = self.reference
@@ -171,6 +172,7 @@ def main(args=None) -> None:
         code = 2
     finally:
         if node is not None:
+            node.sim_clock.destroy()
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
