@@ -38,10 +38,18 @@ class InputPump:
     """
 
     def __init__(self, node: Node, executor: SingleThreadedExecutor,
-                 topics: Collection[str] | None = None, service_period_s: float = 0.02) -> None:
+                 topics: Collection[str] | None = None, service_period_s: float = 0.02,
+                 batch_s: float = 0.0) -> None:
         """Pump the node's subscriptions on `topics` (None: all of them), also
-        those it creates later (they are picked up at the next spin)."""
+        those it creates later (they are picked up at the next spin).
+
+        batch_s: after handling messages, wait this long before the next wait,
+        so that one wake takes several ticks' messages. For a node whose
+        latency does not matter (the recorder); 0 for the nodes in the loop.
+        """
         self.node, self.executor = node, executor
+        self.batch_s = batch_s
+        self._last_drain = 0.0
         self.topics = None if topics is None else frozenset(topics)
         self.service_period_s = service_period_s
         self._subs: list[tuple[object, Callable[[object], None]]] = []
@@ -85,6 +93,11 @@ class InputPump:
                                     else min(timeout_s, self.service_period_s))
         if self._wait_set is None:
             return 0
+        if self.batch_s > 0.0:
+            rest = self._last_drain + self.batch_s - time.monotonic()
+            if rest > 0.0:
+                time.sleep(min(rest, timeout_s))
+            self._last_drain = time.monotonic()
         n = self.drain()
         if n:
             return n

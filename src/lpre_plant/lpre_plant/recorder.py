@@ -83,6 +83,10 @@ _MESSAGE_CLASSES = {bag.CLOCK_TYPE: Clock, bag.VECTOR_TYPE: Float64MultiArray}
 # After a stop is asked for: keep taking messages until none came for this long.
 _DRAIN_QUIET_S = 0.3
 _DRAIN_MAX_S = 2.0
+#: Wall time between two takes of the queued messages: the recorder is off the
+#: control loop, so it takes several ticks per wake (a third of the CPU of one
+#: wake per message); 5 ms of ticks is far below any history depth.
+_BATCH_S = 0.005
 
 
 @dataclass(frozen=True)
@@ -338,7 +342,7 @@ def run(overrides: Mapping[str, Any] | None = None, ros_args: Sequence[str] | No
         executor.add_node(node)
         # every recorded topic is served from a bare wait set (about a third of
         # the executor's cost per message); timers and services by the executor
-        pump = InputPump(node, executor)
+        pump = InputPump(node, executor, batch_s=_BATCH_S)
         emit_event("ready", output=str(node.settings.output), topics=list(node.settings.topics))
         while not stop.asked and rclpy.ok():
             pump.spin_once(0.1)

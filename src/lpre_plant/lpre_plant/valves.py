@@ -131,15 +131,26 @@ def _invert_opening(spec: ValveSpec, a: np.ndarray) -> np.ndarray:
     if spec.kind == "hot_gas":
         e, k = _HOT_GAS_EPS, _HOT_GAS_EXPONENT
         return (a * ((1.0 + e) ** k - e**k) + e**k) ** (1.0 / k) - e
-    lo = np.zeros_like(a)
-    hi = np.ones_like(a)
-    for _ in range(60):  # the ball opening is strictly increasing on (0, 1)
-        mid = 0.5 * (lo + hi)
-        f = (2.0 * (0.5 * math.pi * mid) - np.sin(math.pi * mid)) / math.pi
-        below = f < a
-        lo = np.where(below, mid, lo)
-        hi = np.where(below, hi, mid)
-    return 0.5 * (lo + hi)
+    # Ball: f(x) = x - sin(pi x)/pi = a. f is increasing and convex on [0, 1]
+    # (f' = 1 - cos(pi x) >= 0, f'' = pi sin(pi x) >= 0), so Newton's method
+    # started at x = 1 (f(1) = 1 >= a) falls monotonically onto the root: no
+    # bracketing needed. Near a = 0 the root is triple and convergence only
+    # linear, hence the iteration cap; a few steps suffice at working openings
+    # (this replaced 60 bisections: the conversion node runs it every 10 ms).
+    # Both f and f' lose their digits to cancellation at small x: f' is
+    # written 2 sin^2(pi x / 2), and f below x = 0.05 by its Taylor series to
+    # x^9 (the next term is below 1e-13 of f there).
+    x = np.where(a > 0.0, 1.0, 0.0)
+    for _ in range(200):
+        px = math.pi * x
+        series = px**3 / 6.0 * (1.0 - px**2 / 20.0 * (1.0 - px**2 / 42.0 * (1.0 - px**2 / 72.0)))
+        f = np.where(x < 0.05, series / math.pi, x - np.sin(px) / math.pi) - a
+        slope = 2.0 * np.sin(0.5 * px) ** 2
+        step = np.where(slope > 0.0, f / np.where(slope > 0.0, slope, 1.0), 0.0)
+        x = np.maximum(x - step, 0.0)
+        if np.all(np.abs(step) <= 1e-15 * np.maximum(x, 1e-300)):
+            break
+    return x
 
 
 def angle(spec: ValveSpec, u) -> np.ndarray:
