@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -154,8 +155,14 @@ def test_realtime_run_is_paced_by_the_wall_clock_and_counts_deadline_misses(ros_
     wall = float(log.split("simulated in ")[1].split(" s wall")[0])
     # 0.5 s simulated at a real-time factor of 1: never faster (a loaded machine is later)
     assert 0.49 <= wall < 10.0
-    assert "deadline miss(es)" in (out / "logs" / "controller.log").read_text()
-    status = read_vectors(out / "run.mcap").get("/lpre/controller_status")
-    if status is not None:  # realtime: whatever the controller managed to send
-        misses = status.data[:, list(status.names).index("deadline_miss")]
-        assert np.all(np.diff(misses) >= 0)  # a running count
+    ctl = (out / "logs" / "controller.log").read_text()
+    steps, misses_logged = (int(v) for v in re.search(
+        r"stopping after (\d+) steps: (\d+) deadline miss", ctl).groups())
+    status = read_vectors(out / "run.mcap")["/lpre/controller_status"]
+    # 51 control instants in 1.5 s to 2.0 s: each one is a step or a counted miss
+    # (a slow step is both); a loaded machine misses some, never most
+    assert len(status.t) == steps >= 10
+    misses = status.data[:, list(status.names).index("deadline_miss")]
+    assert np.all(np.diff(misses) >= 0)  # a running count
+    assert misses[-1] <= misses_logged
+    assert steps + misses_logged >= 45, ctl

@@ -5,9 +5,10 @@ Subscribes /lpre/reference (latched) and, once it holds a reference,
 stamped with the state's time.
 
 * lockstep (default): it answers every /lpre/state stamped at a control tick.
-* realtime: a 10 ms timer on simulation time steps with the latest state; a
-  step slower than the period, or a state older than two periods, counts as
-  a deadline miss (the last command is held for a stale state).
+* realtime: it samples the state stream on simulation time: at each 10 ms
+  instant it steps once, with the newest state at or past that instant (the
+  queue keeps only the newest). An instant passed without a step (the node
+  was busy) or a step slower than the period counts as a deadline miss.
 
 A new reference re-linearises the controller (reset keeps the last command
 as u_prev, so the rate limits hold across the switch). On a solver failure
@@ -43,7 +44,6 @@ from lpre_plant.node_support import (
     declare_run_config,
     publish_vector,
     spin_until,
-    use_sim_time,
     vector_publisher,
 )
 from lpre_plant.parameters import build_engine
@@ -72,8 +72,6 @@ class ControllerNode(Node):
         self.config = declare_run_config(self)
         self.kind = str(self.declare_parameter("controller", "mpc").value)
         self.mode = str(self.declare_parameter("mode", "lockstep").value)
-        if self.mode == "realtime":  # lockstep answers the state's own stamp
-            use_sim_time(self)
         self.watchdog = ClockWatchdog(
             self, float(self.declare_parameter("clock_timeout_s", 1.0).value))
         defaults = settings_class(self.kind).from_dict(load_tuning(self.kind))
@@ -97,9 +95,7 @@ class ControllerNode(Node):
         self.extra = declare_extra_subscribers(self)
         self.deadline_misses = 0
         self.steps = 0
-
-        if self.mode == "realtime":
-            self.create_timer(self.config.control_period_s, self.on_timer)
+        self.next_instant = 0  # realtime: index of the next control instant
 
     def on_set_parameters(self, params) -> SetParametersResult:
         for p in params:
@@ -128,43 +124,52 @@ class ControllerNode(Node):
                 self.on_conversion_listening)
 
     def on_conversion_listening(self) -> None:
-        on_state = self.on_state if self.mode == "lockstep" else None
-        self.state_in = VectorInput(self, itf.TOPIC_STATE, on_state)
+        if self.mode == "lockstep":  # every state, each control tick answered
+            self.state_in = VectorInput(self, itf.TOPIC_STATE, self.on_state)
+        else:  # the 10 ms timer samples the newest state; a backlog would only age it
+            self.state_in = VectorInput(self, itf.TOPIC_STATE, latest_only=True)
 
     def on_state(self, t: float, x) -> None:
         if self.config.is_control_tick(self.config.tick_index(t)):
-            self.control(t, x, stale=False)
+            self.control(t, x)
 
-    def on_timer(self) -> None:
-        if self.state_in is None or self.state_in.value is None:
+    def sample(self) -> None:
+        """Realtime: step once if the newest state reached the next control instant.
+
+        Instants the newest state has passed without a step are deadline misses
+        (the command of the last step stays in force through them)."""
+        st = self.state_in
+        if st is None or st.t is None:
             return
-        now = self.get_clock().now().nanoseconds * 1e-9
-        stale = now - self.state_in.t > 2.0 * self.config.control_period_s
-        self.control(now, self.state_in.value, stale=stale)
+        cfg = self.config
+        k = cfg.tick_index(st.t)
+        if k < self.next_instant * cfg.ticks_per_control:
+            return
+        instant = k // cfg.ticks_per_control
+        skipped = instant - self.next_instant if self.steps else 0
+        if skipped:
+            self.get_logger().warning(f"t = {st.t:.3f} s: {skipped} control instant(s) passed "
+                                      "without a step (deadline misses)")
+        self.deadline_misses += skipped
+        self.next_instant = instant + 1
+        self.control(st.t, st.value)
 
-    def control(self, t: float, x, stale: bool) -> None:
+    def control(self, t: float, x) -> None:
         t0 = time.perf_counter()
         miss = 0
-        if stale:
-            u, status_vals = self.u_prev, (0.0, float(itf.ControllerStatusCode.FAILED),
-                                           np.nan, np.nan, 0.0, 0.0)
-            self.get_logger().warning(f"t = {t:.3f} s: state is stale; holding the last command")
-            miss = 1
+        try:
+            u, st = self.controller.step(x, t)
+        except ControllerError as err:
+            self.get_logger().error(f"t = {t:.3f} s: controller failed ({err}); holding")
+            u, st = self.u_prev, None
+        if st is None:
+            status_vals = (0.0, float(itf.ControllerStatusCode.FAILED), np.nan, np.nan, 0.0, 0.0)
         else:
-            try:
-                u, st = self.controller.step(x, t)
-            except ControllerError as err:
-                self.get_logger().error(f"t = {t:.3f} s: controller failed ({err}); holding")
-                u, st = self.u_prev, None
-            if st is None:
-                status_vals = (0.0, float(itf.ControllerStatusCode.FAILED), np.nan, np.nan, 0.0,
-                               0.0)
-            else:
-                code = int(st.status)
-                if code != 0:
-                    self.get_logger().warning(f"t = {t:.3f} s: {st.status_text}")
-                status_vals = (st.solve_time_ms, float(code), st.cost, st.max_violation,
-                               st.slack, float(st.iterations))
+            code = int(st.status)
+            if code != 0:
+                self.get_logger().warning(f"t = {t:.3f} s: {st.status_text}")
+            status_vals = (st.solve_time_ms, float(code), st.cost, st.max_violation, st.slack,
+                           float(st.iterations))
         elapsed = time.perf_counter() - t0
         if self.mode == "realtime" and elapsed > self.config.control_period_s:
             miss = 1
@@ -181,9 +186,9 @@ def main(args=None) -> None:
     node = None
     try:
         node = ControllerNode()
-        # lockstep: the 1 kHz states are pumped; realtime: the 10 ms timer needs the executor
-        spin_until(node, node.watchdog.stalled,
-                   {itf.TOPIC_STATE} if node.mode == "lockstep" else None)
+        # the 1 kHz states are pumped; realtime samples the newest after each take
+        spin_until(node, node.watchdog.stalled, {itf.TOPIC_STATE},
+                   after=node.sample if node.mode == "realtime" else None)
         if node.watchdog.stalled():
             node.get_logger().info("the plant has left the graph (no /clock publisher)")
     except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C / SIGINT

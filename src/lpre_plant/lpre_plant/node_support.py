@@ -15,7 +15,6 @@ import rclpy
 import rclpy.clock
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
 from . import interfaces as itf
@@ -32,7 +31,10 @@ class VectorInput:
     error (counted in `rejected`), keeps the last good value, calls on_value."""
 
     def __init__(self, node: Node, topic: str,
-                 on_value: Callable[[float, np.ndarray], None] | None = None) -> None:
+                 on_value: Callable[[float, np.ndarray], None] | None = None,
+                 latest_only: bool = False) -> None:
+        """latest_only: keep only the newest message in the reader's queue
+        (depth 1), for a node that samples its input on its own clock."""
         self.node, self.topic = node, topic
         self.names = itf.VECTOR_TOPICS[topic].names
         self.on_value = on_value
@@ -40,8 +42,10 @@ class VectorInput:
         self.value: np.ndarray | None = None
         self.received = 0
         self.rejected = 0
-        self.sub = node.create_subscription(Float64MultiArray, topic, self.on_message,
-                                            itf.qos_for(topic).to_rclpy())
+        qos = itf.qos_for(topic).to_rclpy()
+        if latest_only:
+            qos.depth = 1
+        self.sub = node.create_subscription(Float64MultiArray, topic, self.on_message, qos)
 
     def on_message(self, msg: Float64MultiArray) -> None:
         try:
@@ -131,17 +135,14 @@ class ClockWatchdog:
         return self.gone_since is not None and time.monotonic() - self.gone_since > self.timeout_s
 
 
-def use_sim_time(node: Node) -> None:
-    """Run the node's clock on /clock (the plant's simulation time)."""
-    node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
-
-
 def spin_until(node: Node, stopped: Callable[[], bool],
-               pumped_topics: Collection[str] | None = None, timeout_s: float = 0.1) -> None:
+               pumped_topics: Collection[str] | None = None, timeout_s: float = 0.1,
+               after: Callable[[], None] | None = None) -> None:
     """Serve `node` until rclpy shuts down or `stopped()` is true.
 
     pumped_topics: its subscriptions on these topics (the per-tick ones) are
-    served by an `InputPump`, the rest by the executor; None: all by the executor.
+    served by an `InputPump`, the rest by the executor; None: all by the
+    executor. after: called after each take of pumped messages.
     """
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -151,4 +152,5 @@ def spin_until(node: Node, stopped: Callable[[], bool],
         return
     pump = InputPump(node, executor, pumped_topics)
     while rclpy.ok() and not stopped():
-        pump.spin_once(timeout_s)
+        if pump.spin_once(timeout_s) and after is not None:
+            after()

@@ -57,8 +57,9 @@ class PlantNode(Node):
         self.state_subscribers = int(self.declare_parameter("ready_state_subscribers", 1).value)
         self.realtime_factor = float(self.declare_parameter("realtime_factor", 1.0).value)
         self.extra = declare_extra_subscribers(self)
-        # realtime: the controller's 10 ms timer runs on /clock, so it must hear it
-        self.clock_users = 1 if self.mode == "realtime" else 0
+        # realtime: the actuator steps its servo on /lpre/state, so it is one more
+        # listener there besides those ready_state_subscribers counts (controller, recorder)
+        self.state_subscribers += 1 if self.mode == "realtime" else 0
         self.plant, servo = plant_at_start(self.config)
         self.pub_clock = self.create_publisher(Clock, itf.TOPIC_CLOCK,
                                                itf.qos_for(itf.TOPIC_CLOCK).to_rclpy())
@@ -98,7 +99,7 @@ class PlantNode(Node):
         /lpre/state and the actuator publishes /lpre/valve_angles."""
         ok = self._spin_until(
             lambda: self.pub_state.get_subscription_count() >= self.state_subscribers
-            and self.pub_clock.get_subscription_count() >= self.extra + self.clock_users
+            and self.pub_clock.get_subscription_count() >= self.extra
             and self.pub_outputs.get_subscription_count() >= self.extra
             and self.count_publishers(itf.TOPIC_ANGLES) >= 1, self.ready_timeout_s)
         if ok:
@@ -141,8 +142,8 @@ class PlantNode(Node):
                 alpha = self.angles.pop(k)
             else:
                 target = wall0 + (t + cfg.tick_s - cfg.t_start_s) / self.realtime_factor
-                self._spin_until(lambda target=target: time.monotonic() >= target,
-                                 max(0.0, target - time.monotonic()) + 0.05)
+                while (rest := target - time.monotonic()) > 0.0:
+                    self.pump.spin_once(min(rest, 0.01))
                 alpha = self.latest_angles
             c2 = time.perf_counter()
             self.t_wait += c2 - c1
