@@ -11,6 +11,8 @@ controller's solve time. Usage: scripts/bench_sil.py [--controller mpc] [--repea
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import re
 import statistics
 import subprocess
@@ -42,15 +44,49 @@ def plant_log(path: Path) -> dict[str, float]:
     return out
 
 
+def process_cpu_s(pid: int) -> float | None:
+    """User + system CPU time [s] of a live process (Linux /proc), None once it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (FileNotFoundError, ProcessLookupError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def one_graph_run(controller: str, out: Path) -> dict[str, float]:
+    """One sil.py run; also the CPU each node process spends from the plant's
+    "ready" to the end of the continuous phase (sampled from /proc every 20 ms)."""
     launch = time.time()
-    res = subprocess.run([sys.executable, str(ROOT / "scripts" / "sil.py"), "--controller",
-                          controller, "--point", "nominal", "--out", str(out), "--no-report"],
-                         cwd=ROOT, capture_output=True, text=True)
-    if res.returncode != 0:
-        raise SystemExit(f"sil.py failed:\n{res.stdout}\n{res.stderr}")
-    info = plant_log(out / "logs" / "plant.log")
+    proc = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "sil.py"), "--controller",
+                             controller, "--point", "nominal", "--out", str(out), "--no-report"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    at_ready: dict[str, float] = {}
+    last: dict[str, float] = {}
+    plant_log_path = out / "logs" / "plant.log"
+    while proc.poll() is None:
+        pids_file = out / "pids.json"
+        try:
+            pids = json.loads(pids_file.read_text()) if pids_file.exists() else {}
+        except json.JSONDecodeError:  # being written
+            pids = {}
+        log = plant_log_path.read_text() if plant_log_path.exists() else ""
+        if "done:" not in log:
+            for name, pid in pids.items():
+                cpu = process_cpu_s(pid)
+                if cpu is None:
+                    continue
+                if "ready:" in log:
+                    at_ready.setdefault(name, cpu)
+                last[name] = cpu
+        time.sleep(0.02)
+    text = proc.stdout.read()
+    if proc.returncode != 0:
+        raise SystemExit(f"sil.py failed:\n{text}")
+    info = plant_log(plant_log_path)
     info["launch_to_ready_s"] = info["ready_epoch"] - launch
+    for name, cpu in last.items():
+        if name in at_ready:
+            info[f"cpu_{name}_s"] = cpu - at_ready[name]
     return info
 
 
@@ -90,6 +126,10 @@ def main() -> None:
     print(f"| plant publishing /clock, state, outputs [s] | {med('publishing_s'):.3f} |")
     print(f"| plant waiting for controller, conversion, actuator [s] | {med('waiting_s'):.3f} |")
     print(f"| of which controller solves (in-process measure) [s] | {ip_solve:.3f} |")
+    for name in ("plant", "controller", "conversion", "actuator", "recorder", "preproc"):
+        key = f"cpu_{name}_s"
+        if all(key in r for r in runs):
+            print(f"| CPU of the {name} process during the phase [s] | {med(key):.3f} |")
     print(f"| in-process run, same case [s] | {ip_wall:.3f} |")
     print(f"| graph / in-process wall ratio | {med('wall_s') / ip_wall:.1f} |")
 

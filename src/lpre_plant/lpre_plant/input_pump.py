@@ -22,10 +22,10 @@ class InputPump:
     """Serves a node's per-tick subscriptions from a wait set of their own.
 
     rclpy's executor rebuilds its wait set and walks every entity of the node
-    in Python for each message: about 0.3 ms of CPU per message on the 2-core
-    reference machine, against 0.12 ms for a bare wait on the subscriptions
-    followed by taking every queued message (scripts/bench_sil.py; the
-    numbers are in docs/benchmarks.md). At 1 kHz ticks, in six processes on
+    in Python for each message: about 0.35 ms of CPU per message at 1 kHz on
+    the 2-core reference machine, twice what a bare wait on the subscriptions
+    followed by taking every queued message costs (scripts/bench_transport.py;
+    the figures are in docs/benchmarks.md). At 1 kHz ticks, in six processes on
     two cores, that difference is the graph's real-time factor. So the
     subscriptions that carry ticks are waited on here, each wake takes all
     their queued messages at once, and the executor (timers, services,
