@@ -1,0 +1,30 @@
+"""lpre_plant.input_pump: the pumped subscriptions lose nothing and keep their
+order, subscriptions created later are picked up, the executor's timers still
+run, and LatestClock gives the newest /clock on demand."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.ros
+
+PEER = Path(__file__).with_name("pump_peer.py")
+
+
+def test_pump_takes_every_message_in_order_and_serves_timers(ros_env):
+    n = 500
+    result = subprocess.run([sys.executable, str(PEER), str(n)], env=ros_env,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    seen = json.loads(result.stdout.strip().splitlines()[-1])
+    assert seen["got"] == [float(k) for k in range(n)]
+    # the pump takes them in bulk; the executor, served every 10 ms, may take a few
+    assert 0.9 * n <= seen["handled"] <= n
+    assert seen["timer_calls"] >= 10  # 10 ms timer over >= 0.3 s, served every 10 ms
+    assert seen["before_clock"] is None
+    assert seen["clock"] == pytest.approx(3.5)
