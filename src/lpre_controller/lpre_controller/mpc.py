@@ -10,7 +10,15 @@ computed and the condensed QP is set up. At each `step` the measured
 deviation x - x_r and the carried integral state z_0 enter the problem, the
 configured solver path (`SolverPath`, a registry, not an if-chain) solves it,
 the first move u_1 is returned as u_r + du_1, and the measured tracking error
-is integrated: z_0 <- z_0 + dt K_I x_z. The DAQP path falls back to the
+is integrated: z_0 <- z_0 + dt K_I x_z.
+
+With `offset_free` (offset_free.py) a filtered constant-disturbance estimate
+gives each step a steady-state target (dx_s, du_s) at which the tracked
+quantities are at their references on the disturbed model; the QP then
+regulates x - x_r - dx_s and u - u_r - du_s (a change of variables: costs,
+z dynamics and terminal set unchanged, bounds shifted), the command is
+u_r + du_s + first move, and the integral state integrates C_z (dx - dx_s).
+The DAQP path falls back to the
 IPOPT path when DAQP fails or its cutting planes do not meet the terminal
 ellipsoids within `max_cuts` rounds; a failure of the IPOPT path holds the
 previous command and says so in the status.
@@ -24,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from .common import setpoint_rows
 from .constraints import input_limits, measured_violation, state_rows
 from .errors import ControllerError
 from .interface import ControllerStatus, StatusCode, split_reference
@@ -31,6 +40,7 @@ from .linear import check_vector, linearise
 from .mpc_fast import FastSolver
 from .mpc_problem import MPCProblem, build_problem
 from .mpc_reference import ReferenceSolver
+from .offset_free import OffsetFreeEstimator, TargetShift
 from .settings import N_U, N_X, MPCSettings, SolverPath
 from .solution import MPCSolution
 
@@ -58,19 +68,23 @@ class MPCController:
         self._z = np.zeros(self.settings.n_z)
         self._u_prev = np.ones(N_U)
         self.last_solution: MPCSolution | None = None
-        self._paths: dict[SolverPath, Callable[[np.ndarray, np.ndarray, np.ndarray],
-                                               MPCSolution]] = {
+        self._estimator: OffsetFreeEstimator | None = None
+        self.last_target: TargetShift | None = None
+        self._paths: dict[SolverPath, Callable[[np.ndarray, np.ndarray, np.ndarray,
+                                                TargetShift | None], MPCSolution]] = {
             SolverPath.DAQP: self._solve_fast,
             SolverPath.IPOPT: self._solve_reference,
         }
 
     # -- reference ------------------------------------------------------------------
     def reset(self, x_r: Any, u_r: Any, u_prev: Any | None = None,
-              z0: Any | None = None) -> None:
+              z0: Any | None = None, keep_disturbance: bool = False) -> None:
         """Linearise at (x_r, u_r), rebuild the problem, zero the integral state.
 
         u_prev: the command in force (default u_r); it is clipped to the section
-        bounds, since the first move is limited to u_prev +- rate dt.
+        bounds, since the first move is limited to u_prev +- rate dt. The
+        offset-free disturbance estimate restarts at zero unless
+        keep_disturbance (`set_reference`).
         """
         lin = linearise(self.model, x_r, u_r, self.settings.dt_s)
         self.problem = build_problem(lin, self.settings, self.rows, self.inputs,
@@ -81,14 +95,32 @@ class MPCController:
         n_z = self.settings.n_z
         self._z = np.zeros(n_z) if z0 is None else check_vector("z0", z0, n_z)
         self.last_solution = None
+        self.last_target = None
+        if self.settings.offset_free:
+            c_y = setpoint_rows(self.model.scaling, lin.x_r)
+            old = self._estimator if keep_disturbance else None
+            if old is None:
+                self._estimator = OffsetFreeEstimator(
+                    lin, c_y, self.settings.offset_free_gain,
+                    self.settings.offset_free_max_shift, self.settings.offset_free_gate,
+                    self.inputs.u_min, self.inputs.u_max)
+            else:
+                self._estimator = old.rebase(lin, c_y, self.inputs.u_min, self.inputs.u_max)
+        else:
+            self._estimator = None
 
     def set_reference(self, reference: Any, u_prev: Any | None = None) -> None:
         """`reset` from a 17-element reference (x_r, u_r), keeping the command in force.
 
         The integral state restarts at zero: it carried the offset of the old
-        linearisation, which does not apply at the new one."""
+        linearisation, which does not apply at the new one. The offset-free
+        disturbance estimate is kept: it stands for the plant/model mismatch,
+        a smooth function of the operating point, so the old value is a better
+        start than zero (which would bring back the full offset for ~1/beta
+        steps); the filter then moves it to the new point's value."""
         x_r, u_r = split_reference(reference)
-        self.reset(x_r, u_r, self._u_prev if u_prev is None else u_prev)
+        self.reset(x_r, u_r, self._u_prev if u_prev is None else u_prev,
+                   keep_disturbance=True)
 
     @property
     def integral_state(self) -> np.ndarray:
@@ -97,6 +129,11 @@ class MPCController:
     @property
     def u_prev(self) -> np.ndarray:
         return self._u_prev.copy()
+
+    @property
+    def disturbance_estimate(self) -> np.ndarray:
+        """The filtered disturbance d (zeros without `offset_free`)."""
+        return np.zeros(N_X) if self._estimator is None else self._estimator.d.copy()
 
     # -- solving --------------------------------------------------------------------
     def _require_problem(self) -> MPCProblem:
@@ -110,13 +147,13 @@ class MPCController:
             self._reference = ReferenceSolver(self.settings, self.rows)
         return self._reference
 
-    def _solve_fast(self, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray
-                    ) -> MPCSolution:
+    def _solve_fast(self, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray,
+                    shift: TargetShift | None = None) -> MPCSolution:
         if self._fast is None:
             raise ControllerError("MPC has no reference: call reset(x_r, u_r) first")
-        sol = self._fast.solve(dx0, z0, u_prev)
+        sol = self._fast.solve(dx0, z0, u_prev, shift)
         if not sol.success:
-            ref = self._solve_reference(dx0, z0, u_prev)
+            ref = self._solve_reference(dx0, z0, u_prev, shift)
             return MPCSolution(u=ref.u, slack=ref.slack, term_slack=ref.term_slack,
                                cost=ref.cost, iterations=sol.iterations + ref.iterations,
                                success=ref.success, accurate=ref.accurate,
@@ -124,15 +161,18 @@ class MPCController:
                                n_cuts=sol.n_cuts)
         return sol
 
-    def _solve_reference(self, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray
-                         ) -> MPCSolution:
-        return self.reference_solver().solve(self._require_problem(), dx0, z0, u_prev)
+    def _solve_reference(self, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray,
+                         shift: TargetShift | None = None) -> MPCSolution:
+        return self.reference_solver().solve(self._require_problem(), dx0, z0, u_prev,
+                                             shift)
 
     def solve(self, x: Any, path: SolverPath | str | None = None, z0: Any | None = None,
-              u_prev: Any | None = None) -> MPCSolution:
+              u_prev: Any | None = None, shift: TargetShift | None = None) -> MPCSolution:
         """Solve the MPC problem at the absolute state x without advancing the controller.
 
-        Defaults: the carried integral state and previous command, the configured path.
+        Defaults: the carried integral state and previous command, the configured
+        path, no target shift (the plain problem). With a shift the solver sees
+        x - x_r - dx_s and returns inputs du - du_s.
         """
         problem = self._require_problem()
         xv = check_vector("x", x, N_X)
@@ -140,7 +180,10 @@ class MPCController:
         up = self._u_prev if u_prev is None else np.clip(
             check_vector("u_prev", u_prev, N_U), self.inputs.u_min, self.inputs.u_max)
         chosen = self.settings.solver if path is None else SolverPath(path)
-        return self._paths[chosen](xv - problem.lin.x_r, zv, up)
+        dx0 = xv - problem.lin.x_r
+        if shift is not None:
+            dx0 = dx0 - shift.dx_s
+        return self._paths[chosen](dx0, zv, up, shift)
 
     def step(self, x: Any, t: float) -> tuple[np.ndarray, ControllerStatus]:
         """One 10 ms control step: measured state in, valve sections out (Sec. 3.2)."""
@@ -148,9 +191,13 @@ class MPCController:
         problem = self._require_problem()
         xv = check_vector("x", x, N_X)
         dx0 = xv - problem.lin.x_r
-        sol = self._paths[self.settings.solver](dx0, self._z, self._u_prev)
+        shift = None if self._estimator is None else self._estimator.update(xv)
+        dx_q = dx0 if shift is None else dx0 - shift.dx_s  # what the QP regulates
+        sol = self._paths[self.settings.solver](dx_q, self._z, self._u_prev, shift)
         if sol.success:
             u = problem.lin.u_r + sol.first_move
+            if shift is not None:
+                u = u + shift.du_s
             code = StatusCode.OK if sol.accurate else StatusCode.INACCURATE
         else:
             u = self._u_prev.copy()
@@ -158,7 +205,10 @@ class MPCController:
         lo, hi = self.inputs.first_move_bounds(self._u_prev, self.settings.dt_s)
         u = np.clip(u, lo, hi)
         self._z = self._z + self.settings.dt_s * np.asarray(self.settings.k_i_diag_1_s) \
-            * (problem.c_z @ dx0)
+            * (problem.c_z @ dx_q)
+        if self._estimator is not None:
+            self._estimator.record_command(u)
+        self.last_target = shift
         self._u_prev = u.copy()
         self.last_solution = sol
         elapsed_ms = (time.perf_counter() - t0) * 1e3

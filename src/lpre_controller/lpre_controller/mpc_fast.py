@@ -36,6 +36,7 @@ import scipy.linalg
 
 from .errors import SolverError
 from .mpc_problem import MPCProblem
+from .offset_free import TargetShift
 from .settings import N_U
 from .solution import MPCSolution, terminal_values
 
@@ -165,7 +166,8 @@ class FastSolver:
         self._c_scen = np.zeros(problem.c_c.size)
         self._first_bounds = (np.zeros(N_U), np.zeros(N_U))
         self._keep: np.ndarray | None = None  # constraints fresh QPs carry (`_needed_rows`)
-        self._presolve_data: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(N_U))
+        self._presolve_data: tuple[np.ndarray, ...] = (np.zeros(0), np.zeros(N_U),
+                                                       problem.u_lo_dev, problem.u_hi_dev)
         self._warm_lam: np.ndarray | None = None  # active set of the last multiplier step
         self._warm_mu: float | None = None  # and its multiplier
         self._factor_cache: dict[bytes, _Factors | None] = {}
@@ -191,12 +193,16 @@ class FastSolver:
             for key, val in self._settings.items():
                 self._model_slack.settings[key] = val
 
-    def _vectors(self, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray
+    def _vectors(self, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray,
+                 shift: TargetShift | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """QP vectors of this step: gradient f, upper and lower bounds.
 
         One product with the stacked map of (x_0, z_0) gives the gradient of
         J_0, the scenario constants c_i and the state-row right-hand sides.
+        A target shift (offset-free correction) moves the section bounds of
+        every input block by -du_s and the state rows by -C_rows dx_s; the
+        precomputed bounds of __init__ are the unshifted ones.
         """
         p = self.problem
         nv, nu = self._nv, self._nu
@@ -209,17 +215,25 @@ class FastSolver:
         rhs = vec[self._n_epi_end:]
         bu = self._bu.copy()
         bl = self._bl.copy()
-        lo1, hi1 = p.first_move_bounds(u_prev)
+        u_lo, u_hi = p.input_bounds(shift)
+        u_dev = u_prev - p.lin.u_r
+        if shift is not None:
+            rhs = rhs + p.row_shift(shift)
+            bu[:nu] = np.tile(u_hi, p.settings.n_u)
+            bl[:nu] = np.tile(u_lo, p.settings.n_u)
+            u_dev = u_dev - shift.du_s
+        lo1, hi1 = p.first_move_bounds(u_prev, shift)
         self._first_bounds = (lo1, hi1)
         bl[:N_U] = lo1
         bu[:N_U] = hi1
         bu[nv + self._rows_epi.start:nv + self._rows_epi.stop] = -self._c_scen
         bu[nv + self._rows_state.start:nv + self._rows_state.stop] = rhs
         self._keep = None  # computed on first use by a fresh QP of this step
-        self._presolve_data = (rhs, u_prev - p.lin.u_r)
+        self._presolve_data = (rhs, u_dev, u_lo, u_hi)
         return f, bu, bl
 
-    def _needed_rows(self, rhs: np.ndarray, u_prev_dev: np.ndarray) -> np.ndarray:
+    def _needed_rows(self, rhs: np.ndarray, u_prev_dev: np.ndarray, u_lo: np.ndarray,
+                     u_hi: np.ndarray) -> np.ndarray:
         """Indices into [bounds; rows] of the constraints a fresh QP must carry.
 
         Exact presolve: u_k can only lie in the box u_prev +- k rate dt cut by
@@ -227,13 +241,14 @@ class FastSolver:
         whose largest value over that box is below its bound (with margin) can
         never be active, with or without its slack (>= 0), and is left out of
         the QPs that are set up afresh within the step. The multipliers of
-        those QPs are mapped back to the full index set.
+        those QPs are mapped back to the full index set. u_prev_dev, u_lo and
+        u_hi are in the solver's (possibly shifted) input coordinates.
         """
         p = self.problem
         n_u = p.settings.n_u
         steps = np.arange(1, n_u + 1)[:, None] * p.rate_step[None, :]
-        lo = np.maximum(p.u_lo_dev[None, :], u_prev_dev[None, :] - steps).ravel()
-        hi = np.minimum(p.u_hi_dev[None, :], u_prev_dev[None, :] + steps).ravel()
+        lo = np.maximum(u_lo[None, :], u_prev_dev[None, :] - steps).ravel()
+        hi = np.minimum(u_hi[None, :], u_prev_dev[None, :] + steps).ravel()
         a = p.a_state
         worst = np.maximum(a * lo, a * hi).sum(axis=1)
         needed = worst > rhs - 1e-9 * np.maximum(1.0, np.abs(rhs))
@@ -579,8 +594,13 @@ class FastSolver:
                 return x, iters, n_cuts, "cuts"
         return None, iters, p.settings.max_cuts, "cuts exhausted"
 
-    def solve(self, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray) -> MPCSolution:
+    def solve(self, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray,
+              shift: TargetShift | None = None) -> MPCSolution:
         """Solve at measured deviation dx0, integral state z0 and previous command u_prev.
+
+        With a target shift (dx_s, du_s) dx0 is the deviation from the target,
+        dx - dx_s, and the returned inputs are du - du_s (offset-free
+        correction); None is the plain problem.
 
         Path "daqp": one QP, ellipsoids inactive. "daqp+slack": one ellipsoid
         with positive slack (two QPs). "daqp+mu(n)": one ellipsoid met exactly
@@ -590,7 +610,7 @@ class FastSolver:
         """
         p = self.problem
         st = p.settings
-        f, bu, bl = self._vectors(dx0, z0, u_prev)
+        f, bu, bl = self._vectors(dx0, z0, u_prev, shift)
         self._model.update(f=f, bupper=bu, blower=bl)
         x, _, flag, info = self._model.solve()
         iters = int(info["iterations"])

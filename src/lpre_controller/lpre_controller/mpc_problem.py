@@ -32,6 +32,7 @@ from .common import setpoint_rows
 from .constraints import InputLimits, StateRows
 from .errors import ControllerError
 from .linear import LinearModel
+from .offset_free import TargetShift
 from .settings import (
     N_U,
     N_X,
@@ -107,10 +108,34 @@ class MPCProblem:
         """0-based input block used to reach predicted state k (1..Np+1)."""
         return min(k, self.settings.n_u) - 1
 
-    def first_move_bounds(self, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Deviation bounds of u_1 from the section bounds and the rate limit."""
+    def first_move_bounds(self, u_prev: np.ndarray, shift: TargetShift | None = None
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        """Deviation bounds of u_1 from the section bounds and the rate limit.
+
+        With a target shift the decision inputs are du - du_s, so the bounds move
+        by -du_s (offset-free correction, `offset_free.py`).
+        """
         lo, hi = self.inputs.first_move_bounds(u_prev, self.settings.dt_s)
-        return lo - self.lin.u_r, hi - self.lin.u_r
+        lo, hi = lo - self.lin.u_r, hi - self.lin.u_r
+        if shift is None:
+            return lo, hi
+        return lo - shift.du_s, hi - shift.du_s
+
+    def input_bounds(self, shift: TargetShift | None = None
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """Section bounds of the decision inputs (u_lo_dev, u_hi_dev, moved by -du_s)."""
+        if shift is None:
+            return self.u_lo_dev, self.u_hi_dev
+        return self.u_lo_dev - shift.du_s, self.u_hi_dev - shift.du_s
+
+    def row_shift(self, shift: TargetShift | None) -> np.ndarray:
+        """Stacked state-row right-hand-side shift -tile(C_rows dx_s) (zero without shift).
+
+        In primed coordinates x' = dx - dx_s a row c'dx <= b reads c'x' <= b - c'dx_s.
+        """
+        if shift is None:
+            return np.zeros(self.b_state.size)
+        return -np.tile(self.rows.c @ shift.dx_s, self.n_steps)
 
     def nominal_gradient(self, dx0: np.ndarray, z0: np.ndarray) -> np.ndarray:
         return self.f_x @ dx0 + self.f_z @ z0
@@ -123,9 +148,12 @@ class MPCProblem:
         xz = np.concatenate([dx0, z0])
         return float(xz @ self.j0_form @ xz)
 
-    def state_rhs(self, dx0: np.ndarray) -> np.ndarray:
-        """Right-hand sides of the stacked, tightened state rows on U (before slack)."""
-        return self.b_state - self.n_state @ dx0
+    def state_rhs(self, dx0: np.ndarray, shift: TargetShift | None = None) -> np.ndarray:
+        """Right-hand sides of the stacked, tightened state rows on U (before slack).
+
+        dx0 is the deviation the QP sees (dx - dx_s with a target shift)."""
+        rhs = self.b_state - self.n_state @ dx0
+        return rhs if shift is None else rhs + self.row_shift(shift)
 
     def terminal_nominal(self, dx0: np.ndarray, u_flat: np.ndarray) -> np.ndarray:
         n = N_X

@@ -20,6 +20,7 @@ import numpy as np
 
 from .constraints import StateRows
 from .mpc_problem import MPCProblem
+from .offset_free import TargetShift
 from .settings import N_U, N_X, MPCSettings, SlackGranularity, TerminalScope
 from .solution import MPCSolution
 
@@ -155,26 +156,35 @@ class ReferenceSolver:
         self._solver = ca.nlpsol("lpre_mpc_reference", "ipopt", nlp, opts)
         self._n_u, self._n_p = n_u, n_p
 
-    def _parameters(self, problem: MPCProblem, dx0: np.ndarray, z0: np.ndarray) -> np.ndarray:
+    def _parameters(self, problem: MPCProblem, dx0: np.ndarray, z0: np.ndarray,
+                    shift: TargetShift | None = None) -> np.ndarray:
         lin = problem.lin
+        b_dev = problem.row_b_dev if shift is None else \
+            problem.row_b_dev - problem.rows.c @ shift.dx_s
         return np.concatenate([
             dx0, z0, lin.a_d.ravel(order="F"), lin.b_d.ravel(order="F"),
             problem.w_steps.ravel(), problem.terminal.p.ravel(order="F"),
-            [problem.terminal.alpha_p], problem.row_b_dev, problem.c_z.ravel(order="F"),
+            [problem.terminal.alpha_p], b_dev, problem.c_z.ravel(order="F"),
         ])
 
     def solve(self, problem: MPCProblem, dx0: np.ndarray, z0: np.ndarray,
-              u_prev: np.ndarray) -> MPCSolution:
-        """Solve the paper's NLP at this step; the status is always checked."""
+              u_prev: np.ndarray, shift: TargetShift | None = None) -> MPCSolution:
+        """Solve the paper's NLP at this step; the status is always checked.
+
+        With a target shift (offset-free correction) dx0 is dx - dx_s, the
+        inputs are du - du_s: section bounds move by -du_s and the state-row
+        bounds by -C_rows dx_s, as on the fast path.
+        """
         m, n_u = N_U, self._n_u
         lbx = np.full(self._n_dec, -np.inf)
         ubx = np.full(self._n_dec, np.inf)
-        lo1, hi1 = problem.first_move_bounds(u_prev)
+        lo1, hi1 = problem.first_move_bounds(u_prev, shift)
+        u_lo, u_hi = problem.input_bounds(shift)
         lbx[:m] = lo1
         ubx[:m] = hi1
         for k in range(1, n_u):
-            lbx[k * m:(k + 1) * m] = problem.u_lo_dev
-            ubx[k * m:(k + 1) * m] = problem.u_hi_dev
+            lbx[k * m:(k + 1) * m] = u_lo
+            ubx[k * m:(k + 1) * m] = u_hi
         lbx[self._i_sig:] = 0.0
         n_eq, n_ineq, n_rate = self._g_layout
         lbg = np.concatenate([np.zeros(n_eq), np.full(n_ineq, -np.inf),
@@ -182,11 +192,12 @@ class ReferenceSolver:
         ubg = np.concatenate([np.zeros(n_eq), np.zeros(n_ineq),
                               np.tile(problem.rate_step, n_u - 1)])
         x0 = np.zeros(self._n_dec)
-        x0[:m * n_u] = np.tile(np.clip(u_prev - problem.lin.u_r, problem.u_lo_dev,
-                                       problem.u_hi_dev), n_u)
+        u_dev = u_prev - problem.lin.u_r if shift is None else \
+            u_prev - problem.lin.u_r - shift.du_s
+        x0[:m * n_u] = np.tile(np.clip(u_dev, u_lo, u_hi), n_u)
         x0[:m] = np.clip(x0[:m], lo1, hi1)
-        res = self._solver(x0=x0, p=self._parameters(problem, dx0, z0), lbx=lbx, ubx=ubx,
-                           lbg=lbg, ubg=ubg)
+        res = self._solver(x0=x0, p=self._parameters(problem, dx0, z0, shift), lbx=lbx,
+                           ubx=ubx, lbg=lbg, ubg=ubg)
         stats = self._solver.stats()
         status = str(stats.get("return_status", "unknown"))
         ok = status in _OK

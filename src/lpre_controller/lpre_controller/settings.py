@@ -204,6 +204,12 @@ class MPCSettings(_FromDict):
     ellipsoid_tol: float = 1.0e-8  # accepted x'Px - alpha_P - slack, relative to alpha_P
     max_cuts: int = 30  # cutting-plane rounds before the exact IPOPT fallback
     daqp_primal_tol: float = 1.0e-9
+    # Offset-free correction (offset_free.py, docs/controllers.md). Off by
+    # default so that the plain MPC of the paper stays the reference behaviour.
+    offset_free: bool = False  # regulate to the disturbance-corrected target
+    offset_free_gain: float = 0.05  # beta in (0, 1]: filter time constant ~dt/beta = 0.2 s
+    offset_free_max_shift: float = 1.0  # largest |du_s| per section: one nominal section
+    offset_free_gate: float = 0.04  # learning starts when max |C_y dx| <= this (4 %)
 
     def __post_init__(self) -> None:
         _set(self, "dt_s", _scalar("dt_s", self.dt_s, hi=1.0))
@@ -262,6 +268,13 @@ class MPCSettings(_FromDict):
         _set(self, "max_cuts", _integer("max_cuts", self.max_cuts, 0))
         _set(self, "daqp_primal_tol", _scalar("daqp_primal_tol", self.daqp_primal_tol,
                                               hi=1e-3))
+        if not isinstance(self.offset_free, bool):
+            raise ControllerError(f"offset_free: expected a bool, got {self.offset_free!r}")
+        _set(self, "offset_free_gain", _scalar("offset_free_gain", self.offset_free_gain,
+                                               hi=1.0))
+        _set(self, "offset_free_max_shift", _scalar("offset_free_max_shift",
+                                                    self.offset_free_max_shift))
+        _set(self, "offset_free_gate", _scalar("offset_free_gate", self.offset_free_gate))
 
 
     @property

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .mpc_problem import MPCProblem
+from .offset_free import TargetShift
 from .settings import N_U
 
 __all__ = ["MPCSolution", "objective", "active_set", "constraint_margins", "terminal_values"]
@@ -65,22 +66,25 @@ def objective(problem: MPCProblem, dx0: np.ndarray, z0: np.ndarray, u: np.ndarra
 
 
 def constraint_margins(problem: MPCProblem, dx0: np.ndarray, z0: np.ndarray,
-                       u_prev: np.ndarray, sol: MPCSolution) -> dict[tuple, float]:
+                       u_prev: np.ndarray, sol: MPCSolution,
+                       shift: TargetShift | None = None) -> dict[tuple, float]:
     """Distance of every inequality from being active at a solution (0: active).
 
     Inputs and rates in section units; state rows (scenario-tightened, with
     their slack) in row units; slack bounds by the slack value; epigraph rows
     by the gap of scenario i to the worst, relative to max(1, |J|); terminal
-    ellipsoids by alpha_P + slack - x'Px relative to alpha_P.
+    ellipsoids by alpha_P + slack - x'Px relative to alpha_P. With a target
+    shift, dx0 and sol.u are the primed (shifted) quantities the solver saw.
     """
     st = problem.settings
     u = sol.u
     ub = u.reshape(st.n_u, N_U)
     out: dict[tuple, float] = {}
-    lo1, hi1 = problem.first_move_bounds(u_prev)
+    lo1, hi1 = problem.first_move_bounds(u_prev, shift)
+    u_lo, u_hi = problem.input_bounds(shift)
     for k in range(st.n_u):
-        lo = lo1 if k == 0 else problem.u_lo_dev
-        hi = hi1 if k == 0 else problem.u_hi_dev
+        lo = lo1 if k == 0 else u_lo
+        hi = hi1 if k == 0 else u_hi
         for j in range(N_U):
             out[("u_lo", k, j)] = float(ub[k, j] - lo[j])
             out[("u_hi", k, j)] = float(hi[j] - ub[k, j])
@@ -89,7 +93,8 @@ def constraint_margins(problem: MPCProblem, dx0: np.ndarray, z0: np.ndarray,
             for j in range(N_U):
                 out[("rate_hi", k, j)] = float(problem.rate_step[j] - du[j])
                 out[("rate_lo", k, j)] = float(du[j] + problem.rate_step[j])
-    res = problem.a_state @ u - problem.state_rhs(dx0) - sol.slack[problem.slack_of_row]
+    res = problem.a_state @ u - problem.state_rhs(dx0, shift) \
+        - sol.slack[problem.slack_of_row]
     for r, v in enumerate(res):
         out[("state", r)] = float(-v)
     for r, v in enumerate(sol.slack):
@@ -110,12 +115,13 @@ def constraint_margins(problem: MPCProblem, dx0: np.ndarray, z0: np.ndarray,
 
 
 def active_set(problem: MPCProblem, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray,
-               sol: MPCSolution, tol: float = 1e-6) -> frozenset[tuple]:
+               sol: MPCSolution, tol: float = 1e-6, shift: TargetShift | None = None
+               ) -> frozenset[tuple]:
     """Labels of the inequalities whose margin (`constraint_margins`) is within `tol`.
 
     The terminal ellipsoid and its slack count as active within 1e3 tol
     (margins relative to alpha_P, which is ~1e-5).
     """
-    marg = constraint_margins(problem, dx0, z0, u_prev, sol)
+    marg = constraint_margins(problem, dx0, z0, u_prev, sol, shift)
     return frozenset(k for k, v in marg.items()
                      if v <= (tol * 1e3 if k[0].startswith("terminal") else tol))
