@@ -34,8 +34,9 @@ lpre_controller:
       k_i_diag_1_s: [12.3345, 12.3345, 12.3345, 12.3345, 12.3345]
       # Offset-free correction (offset_free.py; docs/controllers.md, "Offset-free
       # correction", has the runs behind these values): beta 0.05, a filter
-      # time constant of ~0.2 s (0.1 oscillates at p_CC = 0.7, 0.02 has not
-      # converged by 3 s); |du_s| <= 1, one nominal section (0.2 cut the
+      # time constant of ~0.2 s (0.1 leaves 0.13 % in p_CC at 0.7 and
+      # oscillates at 1.2; 0.02 has not converged by 3 s, 0.33 % in p_CC at
+      # 0.7); |du_s| <= 1, one nominal section (0.2 cut the
       # target at 1.2, which asks for up to 0.9); learning starts once every
       # tracked error is within 4 %, the band of the plant/model mismatch
       # (docs/model.md: 3.1 % open-loop p_CC error at nominal).
