@@ -5,6 +5,7 @@
 * on the MPC's own linear model with a constant input disturbance added, the
   offset-free MPC drives the tracked quantities to their references and the
   plain MPC (same weights, no integral action) keeps an offset;
+* until the tracked errors have stayed in the gate it is the plain MPC;
 * the estimate restarts at `reset` and keeps what it learnt at `set_reference`;
 * bad settings are refused with messages naming the field.
 """
@@ -149,6 +150,26 @@ def test_offset_free_with_the_integral_action_also_converges(model):
     assert np.max(np.abs(_run_linear_plant(free, w_u, n=400))) < 1e-6
 
 
+def test_until_the_gate_opens_it_is_the_plain_mpc_bit_for_bit(model):
+    # errors within 10 % from the start: the correction starts after 0.1 s = 10 steps
+    plain = MPCController(model, MPCSettings(offset_free=False))
+    free = MPCController(model, MPCSettings(offset_free=True))
+    for c in (plain, free):
+        c.reset(_X_OFF, _U_OFF)
+    lin = free.problem.lin
+    x = lin.x_r * (1.0 + 0.01 * np.sin(np.arange(12)))
+    for k in range(12):
+        u_p, _ = plain.step(x, 0.01 * k)
+        u_f, _ = free.step(x, 0.01 * k)
+        if k < 9:
+            assert not free._estimator.armed
+            np.testing.assert_array_equal(u_p, u_f)
+            np.testing.assert_array_equal(free.last_target.du_s, np.zeros(5))
+        x = lin.x_r + lin.a_d @ (x - lin.x_r) + lin.b_d @ (u_f - lin.u_r)
+    assert free._estimator.armed
+    assert np.any(free.last_target.du_s != 0.0)
+
+
 def test_reset_restarts_and_set_reference_keeps_the_learnt_part(model):
     mpc = MPCController(model, MPCSettings(offset_free=True))
     mpc.reset(_X_OFF, _U_OFF)
@@ -179,6 +200,8 @@ def test_reset_restarts_and_set_reference_keeps_the_learnt_part(model):
     ("offset_free_max_shift", -1.0, "offset_free_max_shift"),
     ("offset_free_gate", 0.0, "offset_free_gate"),
     ("offset_free_gate", "wide", "offset_free_gate: expected a number"),
+    ("offset_free_gate_s", -0.01, "offset_free_gate_s"),
+    ("offset_free_gate_s", math.inf, "offset_free_gate_s"),
 ])
 def test_bad_offset_free_settings_are_refused(field, value, words):
     with pytest.raises(ControllerError, match=words):
@@ -189,7 +212,8 @@ def test_bad_offset_free_settings_are_refused(field, value, words):
 
 def test_good_offset_free_settings_are_taken():
     st = MPCSettings.from_dict({"offset_free": True, "offset_free_gain": 1,
-                                "offset_free_max_shift": 0.3, "offset_free_gate": 0.1})
+                                "offset_free_max_shift": 0.3, "offset_free_gate": 0.1,
+                                "offset_free_gate_s": 0.0})
     assert st.offset_free is True
     assert st.offset_free_gain == 1.0 and isinstance(st.offset_free_gain, float)
     assert (st.offset_free_max_shift, st.offset_free_gate) == (0.3, 0.1)

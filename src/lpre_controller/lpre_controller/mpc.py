@@ -100,10 +100,11 @@ class MPCController:
             c_y = setpoint_rows(self.model.scaling, lin.x_r)
             old = self._estimator if keep_disturbance else None
             if old is None:
+                st = self.settings
                 self._estimator = OffsetFreeEstimator(
-                    lin, c_y, self.settings.offset_free_gain,
-                    self.settings.offset_free_max_shift, self.settings.offset_free_gate,
-                    self.inputs.u_min, self.inputs.u_max)
+                    lin, c_y, st.offset_free_gain, st.offset_free_max_shift,
+                    st.offset_free_gate, self.inputs.u_min, self.inputs.u_max,
+                    max(1, round(st.offset_free_gate_s / st.dt_s)))
             else:
                 self._estimator = old.rebase(lin, c_y, self.inputs.u_min, self.inputs.u_max)
         else:

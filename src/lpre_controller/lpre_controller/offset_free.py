@@ -75,7 +75,8 @@ class OffsetFreeEstimator:
     """Filtered constant-disturbance estimate and the target it implies, at one reference."""
 
     def __init__(self, lin: LinearModel, c_y: np.ndarray, gain: float, max_shift: float,
-                 gate: float, u_min: np.ndarray, u_max: np.ndarray) -> None:
+                 gate: float, u_min: np.ndarray, u_max: np.ndarray,
+                 gate_steps: int = 1) -> None:
         n = N_X
         i_a = np.eye(n) - lin.a_d
         cond = float(np.linalg.cond(i_a))
@@ -86,6 +87,7 @@ class OffsetFreeEstimator:
         self.gain = float(gain)
         self.max_shift = float(max_shift)
         self.gate = float(gate)
+        self.gate_steps = max(int(gate_steps), 1)
         self._inv = np.linalg.inv(i_a)  # (I - A_d)^{-1}
         self.g_ss = self._inv @ lin.b_d  # steady-state gain of du
         m = self.c_y @ self.g_ss  # (4, 5)
@@ -99,7 +101,8 @@ class OffsetFreeEstimator:
         # one period (ZOH), is a known part of d (up to 0.16 1/s at p_CC = 0.7).
         self.d_residual = zoh(lin.a_c, lin.f_r[:, None], lin.dt_s)[1].ravel()
         self.d = self.d_residual.copy()
-        self.armed = False  # the estimate is updated once the tracked errors are in the gate
+        self.armed = False  # correction and learning start once the errors stay in the gate
+        self._inside = 0  # consecutive steps with every tracked error within the gate
         self._x_prev: np.ndarray | None = None  # measured state of the last step
         self._u_sent: np.ndarray | None = None  # command sent after it
 
@@ -112,7 +115,7 @@ class OffsetFreeEstimator:
         since a new transient starts.
         """
         new = OffsetFreeEstimator(lin, c_y, self.gain, self.max_shift, self.gate, u_min,
-                                  u_max)
+                                  u_max, self.gate_steps)
         new.d = new.d_residual + (self.d - self.d_residual)
         new._x_prev, new._u_sent = self._x_prev, self._u_sent
         return new
@@ -142,22 +145,27 @@ class OffsetFreeEstimator:
 
         The prediction error needs the previous state and the command sent
         after it (`record_command`), so the first step after `reset` only
-        records x. The estimate is first updated when every tracked error
-        |C_y dx| is within `gate` and from then on until the next reference
-        (a latch): during the start transient the state is tens of % away and
+        records x. Nothing is corrected (zero target, the plain MPC) until
+        every tracked error |C_y dx| has stayed within `gate` for `gate_steps`
+        consecutive steps; from then on (a latch, until the next reference)
+        the estimate, starting from the prior, is updated and the target
+        applied. During the start transient the state is tens of % away and
         the one-step error measures the nonlinearity of f_s over that
-        excursion, not the constant mismatch near the reference.
+        excursion and the transient itself, not the constant mismatch near
+        the reference.
         """
         lin = self.lin
         if not self.armed:
-            self.armed = float(np.max(np.abs(self.c_y @ (x - lin.x_r)))) <= self.gate
+            inside = float(np.max(np.abs(self.c_y @ (x - lin.x_r)))) <= self.gate
+            self._inside = self._inside + 1 if inside else 0
+            self.armed = self._inside >= self.gate_steps
         if self.armed and self._x_prev is not None and self._u_sent is not None:
             pred = lin.a_d @ (self._x_prev - lin.x_r) + lin.b_d @ (self._u_sent - lin.u_r)
             d_k = (x - lin.x_r) - pred
             self.d = self.d + self.gain * (d_k - self.d)
         self._x_prev = np.array(x, dtype=float)
         self._u_sent = None
-        return self.target()
+        return self.target() if self.armed else TargetShift.zero()
 
     def record_command(self, u: np.ndarray) -> None:
         """The command actually sent this step (after clipping): the next update's du."""

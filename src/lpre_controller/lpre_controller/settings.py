@@ -209,7 +209,8 @@ class MPCSettings(_FromDict):
     offset_free: bool = False  # regulate to the disturbance-corrected target
     offset_free_gain: float = 0.05  # beta in (0, 1]: filter time constant ~dt/beta = 0.2 s
     offset_free_max_shift: float = 1.0  # largest |du_s| per section: one nominal section
-    offset_free_gate: float = 0.04  # learning starts when max |C_y dx| <= this (4 %)
+    offset_free_gate: float = 0.1  # correction starts when max |C_y dx| <= this (10 %) ...
+    offset_free_gate_s: float = 0.1  # ... has held this long [s] (rounded to steps, >= 1)
 
     def __post_init__(self) -> None:
         _set(self, "dt_s", _scalar("dt_s", self.dt_s, hi=1.0))
@@ -275,6 +276,8 @@ class MPCSettings(_FromDict):
         _set(self, "offset_free_max_shift", _scalar("offset_free_max_shift",
                                                     self.offset_free_max_shift))
         _set(self, "offset_free_gate", _scalar("offset_free_gate", self.offset_free_gate))
+        _set(self, "offset_free_gate_s", _scalar("offset_free_gate_s", self.offset_free_gate_s,
+                                                 lo_open=False))
 
 
     @property

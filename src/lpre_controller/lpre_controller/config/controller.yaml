@@ -34,16 +34,18 @@ lpre_controller:
       k_i_diag_1_s: [12.3345, 12.3345, 12.3345, 12.3345, 12.3345]
       # Offset-free correction (offset_free.py; docs/controllers.md, "Offset-free
       # correction", has the runs behind these values): beta 0.05, a filter
-      # time constant of ~0.2 s (0.1 leaves 0.13 % in p_CC at 0.7 and
-      # oscillates at 1.2; 0.02 has not converged by 3 s, 0.33 % in p_CC at
-      # 0.7); |du_s| <= 1, one nominal section (0.2 cut the
-      # target at 1.2, which asks for up to 0.9); learning starts once every
-      # tracked error is within 4 %, the band of the plant/model mismatch
-      # (docs/model.md: 3.1 % open-loop p_CC error at nominal).
+      # time constant of ~0.2 s (0.1 leaves 0.09-0.11 % at 0.7; 0.02 has not
+      # converged by 3 s, 0.12 % in MR_CC at nominal, 0.25 % in MR_GG at 0.7);
+      # |du_s| <= 1, one nominal section (0.2 cut the
+      # target at 1.2, which asks for up to 0.9); no correction until every
+      # tracked error has stayed within 10 % for 0.1 s (the end of the start
+      # transient; 4 % is never reached on some dispersed engines at 0.7, and
+      # learning from the first step raised the nominal overshoot).
       offset_free: true
       offset_free_gain: 0.05
       offset_free_max_shift: 1.0
-      offset_free_gate: 0.04
+      offset_free_gate: 0.1
+      offset_free_gate_s: 0.1
     pid:
       dt_s: 0.01
       loop_gain: [0.3, 0.3, 0.3, 0.3]
