@@ -35,6 +35,12 @@ the box, du_s is the box-constrained least-squares solution of C_y dx_s = 0
 (a section at its bound leaves four to meet the four rows); dx_s follows
 from du_s, so the steady-state equation always holds and only C_y dx_s = 0
 is given up when no admissible target meets it.
+
+Nothing is corrected until every tracked error has stayed within
+`offset_free_gate` for `offset_free_gate_s` (`update`): far from the
+reference the one-step error is not a constant mismatch. When the gate
+opens, d starts from the known part of the mismatch, the f_s residual at
+the reference held over one period (the affine term `linear.py` drops).
 """
 
 from __future__ import annotations
