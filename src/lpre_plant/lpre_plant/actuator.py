@@ -84,12 +84,15 @@ class ValveServo:
         n = max(1, int(np.ceil(dt / p.substep_s - 1e-9)))
         h = dt / n
         a, r = self.alpha, self.rate
+        r_max, a_max = p.rate_max_rad_s, p.alpha_max_rad
+        # minimum(maximum()) is np.clip bit for bit, at a third of its cost on
+        # 5-vectors (the actuator node runs this 5 times a tick)
         for _ in range(n):  # semi-implicit Euler: velocity first, then position
             r = r + h * (wn2 * (cmd - a) - c * r)
-            r = np.clip(r, -p.rate_max_rad_s, p.rate_max_rad_s)
+            r = np.minimum(np.maximum(r, -r_max), r_max)
             a = a + h * r
-            hit = (a < 0.0) | (a > p.alpha_max_rad)
-            a = np.clip(a, 0.0, p.alpha_max_rad)
+            hit = (a < 0.0) | (a > a_max)
+            a = np.minimum(np.maximum(a, 0.0), a_max)
             r = np.where(hit, 0.0, r)
         self.alpha, self.rate = a, r
         return a.copy()
