@@ -9,6 +9,7 @@ runs without ROS and is what campaigns, tuning and most tests use.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,9 +49,14 @@ class ClosedLoopRun:
         return np.vstack([self.u, self.u[-1:]])
 
 
-def run_closed_loop(controller: Controller, x_r, u_r, config: RunConfig | None = None
+def run_closed_loop(controller: Controller, x_r, u_r, config: RunConfig | None = None,
+                    before_step: Callable[[int, float], None] | None = None
                     ) -> ClosedLoopRun:
-    """Run the continuous phase of config (seed, window) with controller tracking (x_r, u_r)."""
+    """Run the continuous phase of config (seed, window) with controller tracking (x_r, u_r).
+
+    before_step(k, t), when given, is called at every control tick just before
+    the controller steps (a reference schedule re-linearises it there).
+    """
     cfg = RunConfig() if config is None else config
     plant, servo = plant_at_start(cfg)
     _, alpha_cmd = servo_at_start(cfg)
@@ -68,6 +74,8 @@ def run_closed_loop(controller: Controller, x_r, u_r, config: RunConfig | None =
         if k == n:
             break
         if cfg.is_control_tick(k):
+            if before_step is not None:
+                before_step(k, t)
             u, status = controller.step(xs[k], t)
             t_ctrl.append(t)
             u_cmd.append(u)

@@ -28,7 +28,6 @@ with that reference update at each control tick: same objects, same order.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
@@ -339,47 +338,22 @@ def run_scheduled(controller: Any, schedule: ReferenceSchedule, config: Any,
     controller is reset there with the open-loop command in force; afterwards
     the controller is re-linearised whenever the schedule says so.
     """
-    from lpre_plant.scenario import initial_command_sections, plant_at_start, servo_at_start
-    from lpre_plant.valves import angles_from_sections, sections_from_angles
+    from .closed_loop import run_closed_loop
 
-    plant, servo = plant_at_start(config)
-    _, alpha_cmd = servo_at_start(config)
-    ref = schedule.reset(config.tick_time(0))
-    controller.reset(ref.x_r, ref.u_r, initial_command_sections(config))
-    n = config.n_ticks
-    ts, xs, outs = np.empty(n + 1), np.empty((n + 1, N_X)), []
-    als = np.empty((n, N_U))
-    t_ctrl, u_cmd, statuses = [], [], []
-    demand, p_r, x_ref, u_ref, relin = [], [], [], [], []
-    wall0 = time.perf_counter()
-    for k in range(n + 1):
-        t = config.tick_time(k)
-        ts[k], xs[k] = t, plant.measured_state()
-        outs.append(plant.outputs())
-        if k == n:
-            break
-        if config.is_control_tick(k):
-            if k > 0:
-                ref = schedule.update(t)
-                if ref.relinearise:
-                    _relinearise(controller, ref, keep_integral)
-            u, status = controller.step(xs[k], t)
-            t_ctrl.append(t)
-            u_cmd.append(u)
-            statuses.append(status)
-            demand.append(ref.demand)
-            p_r.append(ref.p_cc_r)
-            x_ref.append(ref.x_r)
-            u_ref.append(ref.u_r)
-            relin.append(ref.relinearise)
-            alpha_cmd = angles_from_sections(u, clamp=True)
-        als[k] = servo.step(alpha_cmd, config.tick_s)
-        plant.t = t
-        plant.step(als[k], config.tick_s)
+    first = schedule.reset(config.tick_time(0))
+    refs: list[ScheduledReference] = []
+
+    def before_step(k: int, t: float) -> None:
+        ref = schedule.update(t) if k > 0 else first
+        if k > 0 and ref.relinearise:
+            _relinearise(controller, ref, keep_integral)
+        refs.append(ref)
+
+    run = run_closed_loop(controller, first.x_r, first.u_r, config, before_step)
     return ScheduledRun(
-        config=config, t=ts, x=xs, alpha=als, u=sections_from_angles(als),
-        t_ctrl=np.array(t_ctrl), u_cmd=np.array(u_cmd), status=tuple(statuses),
-        outputs=np.array(outs), demand=np.array(demand), p_cc_r=np.array(p_r),
-        x_ref=np.array(x_ref), u_ref=np.array(u_ref), relinearised=np.array(relin),
-        wall_s=time.perf_counter() - wall0,
+        config=run.config, t=run.t, x=run.x, alpha=run.alpha, u=run.u, t_ctrl=run.t_ctrl,
+        u_cmd=run.u_cmd, status=run.status, outputs=run.outputs,
+        demand=np.array([r.demand for r in refs]), p_cc_r=np.array([r.p_cc_r for r in refs]),
+        x_ref=np.array([r.x_r for r in refs]), u_ref=np.array([r.u_r for r in refs]),
+        relinearised=np.array([r.relinearise for r in refs]), wall_s=run.wall_s,
     )
