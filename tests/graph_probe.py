@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 
 import numpy as np
@@ -15,6 +16,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
 from lpre_plant import interfaces as itf
+from lpre_plant.input_pump import spin_until_quiet
 from lpre_plant.node_support import ClockWatchdog, VectorInput, publish_vector, vector_publisher
 
 TOPICS = (itf.TOPIC_STATE, itf.TOPIC_SECTIONS_CMD, itf.TOPIC_ANGLES, itf.TOPIC_ANGLES_CMD,
@@ -48,12 +50,8 @@ def main() -> None:
         if want and len(got[itf.TOPIC_SECTIONS_CMD]) >= want:
             break
     # take what is still queued (a loaded machine may lag the graph): until quiet
-    count, quiet_since = -1, time.monotonic()
-    while time.monotonic() - quiet_since < 0.3:
-        ex.spin_once(timeout_sec=0.05)
-        now = sum(len(v) for v in got.values())
-        if now != count:
-            count, quiet_since = now, time.monotonic()
+    spin_until_quiet(lambda: ex.spin_once(timeout_sec=0.05),
+                     lambda: sum(len(v) for v in got.values()), quiet_s=0.3, max_s=math.inf)
     with open(args.out, "w") as f:
         json.dump(got, f)
     print("probe done", flush=True)

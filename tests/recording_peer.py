@@ -23,9 +23,7 @@ monotonic arrival time ``wall``; ``done`` with the count when stopped.
 from __future__ import annotations
 
 import argparse
-import atexit
 import json
-import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -42,6 +40,8 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from lpre_plant import interfaces as itf
+from lpre_plant.input_pump import spin_until_quiet
+from lpre_plant.recorder import StopSignals
 
 T0_S = 1.5
 TICK_S = 0.001
@@ -80,24 +80,6 @@ def clock_message(t: float) -> Clock:
 
 def emit(event: str, **fields: object) -> None:
     print(json.dumps({"event": event, **fields}), flush=True)
-
-
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-
-class Stopper:
-    """Turns SIGINT/SIGTERM into a flag."""
-
-    def __init__(self) -> None:
-        self.asked = False
-        signal.signal(signal.SIGINT, self.on_signal)
-        signal.signal(signal.SIGTERM, self.on_signal)
-        # CPython restores the default actions while it finalises; a stop
-        # landing then must not turn a clean exit into "killed by SIGINT".
-        atexit.register(lambda: [signal.signal(s, signal.SIG_IGN) for s in STOP_SIGNALS])
-
-    def on_signal(self, signum: int, frame: object) -> None:
-        self.asked = True
 
 
 class Talker(Node):
@@ -170,7 +152,8 @@ class Listener(Node):
         return on_message
 
 
-def run_pub(args: argparse.Namespace, stopper: Stopper, executor: SingleThreadedExecutor) -> int:
+def run_pub(args: argparse.Namespace, stopper: StopSignals,
+            executor: SingleThreadedExecutor) -> int:
     node = Talker()
     executor.add_node(node)
     node.send(itf.TOPIC_REFERENCE, REFERENCE_T_S)
@@ -197,18 +180,15 @@ def run_pub(args: argparse.Namespace, stopper: Stopper, executor: SingleThreaded
     return 0
 
 
-def drain(node: Listener, executor: SingleThreadedExecutor, quiet_s: float = 0.5) -> None:
-    """Asked to stop, take what is still queued: a loaded machine may lag the
-    publisher by a second or more, and what is in the reader's history was delivered."""
-    deadline = time.monotonic() + 4.0  # inside the 5 s the tests give a SIGINT
-    last, quiet_since = node.received, time.monotonic()
-    while time.monotonic() < deadline and time.monotonic() - quiet_since < quiet_s:
-        executor.spin_once(timeout_sec=0.05)
-        if node.received != last:
-            last, quiet_since = node.received, time.monotonic()
+def drain(node: Listener, executor: SingleThreadedExecutor) -> None:
+    """Asked to stop, take what is still queued: what is in the reader's history
+    was delivered. Within the 5 s the tests give a SIGINT."""
+    spin_until_quiet(lambda: executor.spin_once(timeout_sec=0.05), lambda: node.received,
+                     quiet_s=0.5, max_s=4.0)
 
 
-def run_sub(args: argparse.Namespace, stopper: Stopper, executor: SingleThreadedExecutor) -> int:
+def run_sub(args: argparse.Namespace, stopper: StopSignals,
+            executor: SingleThreadedExecutor) -> int:
     node = Listener(args.topics)
     executor.add_node(node)
     emit("ready", role="sub")
@@ -239,7 +219,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--topics", nargs="+", default=[itf.TOPIC_CLOCK, itf.TOPIC_REFERENCE, *STREAM_TOPICS]
     )
     args = parser.parse_args(argv)
-    stopper = Stopper()
+    stopper = StopSignals()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     executor = SingleThreadedExecutor()
     try:

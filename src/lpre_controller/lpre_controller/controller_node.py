@@ -126,7 +126,7 @@ class ControllerNode(Node):
     def on_conversion_listening(self) -> None:
         if self.mode == "lockstep":  # every state, each control tick answered
             self.state_in = VectorInput(self, itf.TOPIC_STATE, self.on_state)
-        else:  # the 10 ms timer samples the newest state; a backlog would only age it
+        else:  # sample() takes the newest state each 10 ms; a backlog would only age it
             self.state_in = VectorInput(self, itf.TOPIC_STATE, latest_only=True)
 
     def on_state(self, t: float, x) -> None:

@@ -6,7 +6,7 @@ demand (`LatestClock`). rclpy only; light to import (the recorder uses it).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Collection
+from collections.abc import Callable, Collection, Iterator
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -15,7 +15,27 @@ from rclpy.node import Node
 
 from . import interfaces as itf
 
-__all__ = ["InputPump", "LatestClock"]
+__all__ = ["InputPump", "LatestClock", "take_all", "spin_until_quiet"]
+
+
+def take_all(sub) -> Iterator[object]:
+    """The messages queued on subscription `sub`, taken one by one without an executor."""
+    with sub.handle:
+        while (got := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+            yield got[0]
+
+
+def spin_until_quiet(spin_once: Callable[[], object], count: Callable[[], int],
+                     quiet_s: float, max_s: float) -> None:
+    """Keep calling `spin_once` until `count()` (messages handled so far) has not
+    changed for `quiet_s`, or `max_s` has passed: how a node asked to stop takes
+    what is still queued (a loaded machine may lag its publishers by a second)."""
+    deadline = time.monotonic() + max_s
+    last, quiet_since = count(), time.monotonic()
+    while time.monotonic() < deadline and time.monotonic() - quiet_since < quiet_s:
+        spin_once()
+        if (now := count()) != last:
+            last, quiet_since = now, time.monotonic()
 
 
 class InputPump:
@@ -71,13 +91,9 @@ class InputPump:
         """Handle every message already queued on the pumped subscriptions."""
         n = 0
         for sub, handler in self._subs:
-            with sub.handle:
-                while True:
-                    got = sub.handle.take_message(sub.msg_type, sub.raw)
-                    if got is None:
-                        break
-                    handler(got[0])
-                    n += 1
+            for msg in take_all(sub):
+                handler(msg)
+                n += 1
         return n
 
     def spin_once(self, timeout_s: float) -> int:
@@ -138,14 +154,8 @@ class LatestClock:
 
     def now_s(self) -> float | None:
         """Simulation time [s] of the newest /clock received, None before the first."""
-        sub = self._sub
-        with sub.handle:
-            while True:
-                got = sub.handle.take_message(sub.msg_type, sub.raw)
-                if got is None:
-                    break
-                c = got[0].clock
-                self._t = c.sec + 1e-9 * c.nanosec
+        for msg in take_all(self._sub):
+            self._t = msg.clock.sec + 1e-9 * msg.clock.nanosec
         return self._t
 
     def destroy(self) -> None:

@@ -35,7 +35,6 @@ import atexit
 import json
 import signal
 import sys
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import partial
@@ -60,7 +59,7 @@ from std_msgs.msg import Float64MultiArray
 
 from . import __version__, bag, interfaces
 from .errors import MessageError, RecordingError
-from .input_pump import InputPump
+from .input_pump import InputPump, spin_until_quiet
 
 __all__ = [
     "DEFAULT_TOPICS",
@@ -188,7 +187,6 @@ class Recorder(Node):
         #: Messages logged at the last known simulation time (they held none).
         self.time_fallbacks = 0
         self.last_sim_ns = 0
-        self.last_message_wall = time.monotonic()
         for topic in self.settings.topics:
             msgtype = bag.msgtype_for(topic)
             self.create_subscription(
@@ -226,7 +224,6 @@ class Recorder(Node):
 
     def on_message(self, topic: str, msgtype: str, raw: bytes) -> None:
         """Log one serialized message at the simulation time it holds."""
-        self.last_message_wall = time.monotonic()
         try:
             log_ns = bag.message_time_ns(msgtype, raw)
         except MessageError as err:
@@ -258,12 +255,8 @@ class Recorder(Node):
 
     def drain(self, pump: InputPump) -> None:
         """Take the messages still queued: spin until none came for a short while."""
-        deadline = time.monotonic() + _DRAIN_MAX_S
-        self.last_message_wall = time.monotonic()
-        while time.monotonic() < deadline:
-            if time.monotonic() - self.last_message_wall > _DRAIN_QUIET_S:
-                return
-            pump.spin_once(0.02)
+        spin_until_quiet(lambda: pump.spin_once(0.02), lambda: sum(self.received.values()),
+                         _DRAIN_QUIET_S, _DRAIN_MAX_S)
 
     def close(self) -> bag.BagSummary:
         """Finalise the recording (metadata record, summary); idempotent."""
