@@ -31,7 +31,6 @@ from collections.abc import Sequence
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
-from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -41,6 +40,7 @@ from std_msgs.msg import Float64MultiArray
 
 from lpre_plant import interfaces as itf
 from lpre_plant.input_pump import spin_until_quiet
+from lpre_plant.player import wait_acked
 from lpre_plant.recorder import StopSignals
 
 T0_S = 1.5
@@ -114,10 +114,7 @@ class Talker(Node):
 
     def wait_acked(self, timeout_s: float = 10.0) -> None:
         """Until every subscriber acknowledged everything (all publishers at once)."""
-        pending = [self.clock_pub, *self.pubs.values()]
-        deadline = time.monotonic() + timeout_s
-        while pending and time.monotonic() < deadline:
-            pending = [p for p in pending if not p.wait_for_all_acked(Duration(seconds=0.002))]
+        wait_acked([self.clock_pub, *self.pubs.values()], timeout_s)
 
 
 class Listener(Node):

@@ -47,6 +47,7 @@ from typing import Any
 
 import rclpy
 from builtin_interfaces.msg import Time
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -65,7 +66,8 @@ from .recorder import (
     shutdown,
 )
 
-__all__ = ["Player", "PlayerSettings", "PassStats", "main", "publisher_qos", "run"]
+__all__ = ["Player", "PlayerSettings", "PassStats", "main", "publisher_qos", "run",
+           "wait_acked"]
 
 _NS_PER_S = 1_000_000_000
 _DEFAULT_DEPTH = 100
@@ -81,6 +83,10 @@ _MATCH_SETTLE_S = 1.0
 _SPIN_RESOLUTION_S = 0.003
 # In as-fast-as-possible mode, serve the node's own events every so many messages.
 _SPIN_EVERY = 100
+# Longest wait [s] at the end (also when stopped) for the subscribers to
+# acknowledge what was published: destroying a writer drops what a lagging
+# reader has not yet received. Inside the 5 s a SIGINT is usually given.
+_ACK_TIMEOUT_S = 2.0
 _RELIABILITY = {
     "reliable": ReliabilityPolicy.RELIABLE,
     "best_effort": ReliabilityPolicy.BEST_EFFORT,
@@ -163,6 +169,15 @@ def publisher_qos(
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability, durability=durability
     )
+
+
+def wait_acked(publishers: Sequence[Publisher], timeout_s: float) -> None:
+    """Until every matched reliable subscriber of ``publishers`` acknowledged
+    everything published (all publishers at once), at most ``timeout_s``."""
+    pending = list(publishers)
+    deadline = time.monotonic() + timeout_s
+    while pending and time.monotonic() < deadline:
+        pending = [p for p in pending if not p.wait_for_all_acked(Duration(seconds=0.002))]
 
 
 def _in_contract(topic: str) -> bool:
@@ -371,6 +386,7 @@ def run(overrides: Mapping[str, Any] | None = None, ros_args: Sequence[str] | No
             )
             if not node.settings.loop or not node.messages:
                 break
+        wait_acked(node.all_publishers(), _ACK_TIMEOUT_S)
         node.spin_for(executor, node.settings.linger_s, stopped)
         emit_event("done", passes=passes)
     except RecordingError as err:
