@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 from lpre_controller.registry import tuning_file
+from lpre_plant.interfaces import TOPIC_REFERENCE
 
 ROOT = Path(__file__).resolve().parent.parent
 SIL_PARAMS = ROOT / "src" / "lpre_plant" / "lpre_plant" / "config" / "sil.yaml"
@@ -98,6 +99,17 @@ class Graph:
             if all(p.poll() is not None for p in self.procs.values()):
                 return
 
+    def wait_for_log(self, name: str, text: str, timeout_s: float) -> None:
+        """Until the log of process `name` holds `text`; RuntimeError if that process
+        ends or timeout_s passes first."""
+        log = self.logs / f"{name}.log"
+        deadline = time.monotonic() + timeout_s
+        while not (log.exists() and text in log.read_text()):
+            if self.procs[name].poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"{name} did not log {text!r} within {timeout_s} s "
+                                   f"(see {log})")
+            time.sleep(0.05)
+
     def first_failure(self) -> tuple[str, int] | None:
         for name, p in self.procs.items():
             rc = p.poll()
@@ -137,6 +149,18 @@ def main(argv=None) -> int:
             graph.start("conversion", ["-m", "lpre_plant.conversion_node"],
                         {"extra_subscribers": run["extra_subscribers"]}, SIL_PARAMS)
             graph.start("actuator", ["-m", "lpre_plant.actuator_node"], run, SIL_PARAMS)
+            if not args.no_record:
+                # The plant starts the run once the nodes hear each other, which
+                # says nothing of the recorder and the preprocessor: on a loaded
+                # machine their discovery can take seconds, and the run (1 to 2 s)
+                # would end before the latched reference is recorded.
+                try:
+                    graph.wait_for_log("recorder",
+                                       f'"event": "first", "topic": "{TOPIC_REFERENCE}"',
+                                       args.timeout)
+                except RuntimeError as err:
+                    print(f"sil: {err}; stopping the graph", file=sys.stderr, flush=True)
+                    return 1
             graph.start("plant", ["-m", "lpre_plant.plant_node"],
                         {**run, "ready_state_subscribers": 1 if args.no_record else 2},
                         SIL_PARAMS)

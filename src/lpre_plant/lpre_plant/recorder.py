@@ -26,7 +26,9 @@ They are fixed once the node runs; a later change is refused.
 
 Run: python -m lpre_plant.recorder --ros-args -p output:=run.mcap
 (scripts/record.py wraps this with plain options). Prints JSON lines on
-stdout: ``ready`` once subscribed, ``closed`` with the counts when done.
+stdout: ``ready`` once subscribed, ``first`` with the topic when a topic's
+first message is in (a launcher waits for the latched reference with it),
+``closed`` with the counts when done.
 """
 
 from __future__ import annotations
@@ -237,6 +239,8 @@ class Recorder(Node):
         if not self._writer.has_topic(topic):
             self._add_topic(topic, msgtype)
         self._writer.write(topic, log_ns, raw)
+        if not self.received[topic]:
+            emit_event("first", topic=topic)
         self.received[topic] += 1
 
     def _add_topic(self, topic: str, msgtype: str) -> None:
