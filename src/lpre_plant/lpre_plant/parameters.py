@@ -195,6 +195,15 @@ class PlantExtras:
     # Efficiency of the real combustion versus the C* fit (plant only) [est].
     cstar_efficiency: float = 0.998
     gg_temperature_efficiency: float = 0.995
+    # Turbine efficiency trim: the losses above (leakage, friction, heat loss,
+    # exhaust back-pressure, combustion efficiencies) would leave the plant
+    # 3.3 % low in p_CC under the nominal command. An engine's nominal command
+    # is tuned on the engine (seed paper Sec. 4.1: the nominal open loop is
+    # "precisely tuned for the standard case"), so the plant's turbine
+    # efficiency is raised until the nominal command settles at p_CC = 1:
+    # lpre_plant.trim.solve_turbine_trim() gives 1.023258 (brentq on p_CC at
+    # 5 s of the nominal open-loop run); tests/test_plant_trim.py checks it.
+    turbine_efficiency_trim: float = 1.023258
 
 
 @dataclass(frozen=True)

@@ -234,7 +234,7 @@ def plant_rhs_function(engine: Engine) -> ca.Function:
 
     # --- turbine manifolds and turbines --------------------------------------
     p_amb = ex.p_ambient_pa
-    eta_t = cal.turbine_eta_max * th[11]
+    eta_t = cal.turbine_eta_max * ex.turbine_efficiency_trim * th[11]
 
     def turbine(p_in, e_in_cav, area, p_in_nom, radius, omega, heat_g, volume, m_line):
         p_exh = p_amb + (d.p_exhaust_pa - p_amb) * p_in / p_in_nom
