@@ -44,6 +44,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     g.add_argument("--point", choices=sorted(POINTS), default=None)
     g.add_argument("--setpoint", type=float, nargs=4, metavar=("P_CC", "MR_PI", "MR_CC", "MR_GG"))
     ap.add_argument("--seed", type=int, default=-1, help="dispersion seed (negative: nominal)")
+    ap.add_argument("--start", choices=("reference", "nominal"), default="reference",
+                    help="start sequence towards the setpoint's u_r (default) or u = 1")
     ap.add_argument("--realtime", action="store_true", help="wall-clock paced, latest inputs")
     ap.add_argument("--out", type=Path, required=True, help="output folder")
     ap.add_argument("--no-record", action="store_true", help="run without the recorder")
@@ -51,6 +53,15 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--timeout", type=float, default=120.0, help="wall-time limit of the run [s]")
     ap.add_argument("--t-end", type=float, default=None, help="end of the run [s] (default 3)")
     return ap.parse_args(argv)
+
+
+def start_sections(setpoint) -> list[float]:
+    """The setpoint's u_r, where the start sequence ramps the valves: the same
+    preprocessor core the preproc node serves, solved here so that the plant,
+    actuator and controller derive the same state at t_start from parameters."""
+    from lpre_preproc.equilibrium import build_preprocessor
+
+    return [float(v) for v in build_preprocessor().solve(tuple(setpoint)).u_r]
 
 
 @contextlib.contextmanager
@@ -136,6 +147,8 @@ def main(argv=None) -> int:
         graph = Graph(env, out / "logs")
         # every output is heard by the recorder too: nodes wait for it before starting
         run = {"seed": args.seed, "mode": mode, "extra_subscribers": 0 if args.no_record else 1}
+        if args.start == "reference":
+            run["start_sections"] = start_sections(setpoint)
         if args.t_end is not None:
             run["t_end_s"] = args.t_end
         t0 = time.monotonic()

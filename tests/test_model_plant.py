@@ -175,3 +175,35 @@ def test_mixture_ratio_rows_agree_with_quotients(nominal_run):
         mr_ok = all(v == 0.0 for n, v in zip(rep.names, rep.violation, strict=True)
                     if n.startswith("MR"))
         assert mr_ok == bool(np.all(g @ x <= h + 1e-12)), names
+
+
+def test_start_sequence_towards_an_operating_point():
+    from lpre_plant.start_sequence import nominal_sequence
+
+    seq = nominal_sequence()
+    assert np.allclose(seq.towards(np.ones(5)).angle_command(1.2), seq.angle_command(1.2),
+                       rtol=0, atol=1e-12)
+    u = np.array([0.58, 0.94, 0.58, 0.92, 0.71])
+    low = seq.towards(u)
+    # after the schedule the command is the point's angles, before it the same fractions
+    assert np.allclose(sections_from_angles(low.angle_command(5.0)), u, atol=1e-12)
+    frac = seq.angle_command(0.7) / nominal_angles()
+    assert np.allclose(low.angle_command(0.7), frac * angles_from_sections(u), atol=1e-12)
+    for bad in (np.ones(4), np.r_[np.ones(4), np.nan], np.r_[np.ones(4), 0.0],
+                np.r_[np.ones(4), 10.0]):
+        with pytest.raises(ModelError):
+            seq.towards(bad)
+
+
+def test_run_config_start_sections_move_the_state_at_start():
+    from lpre_plant.scenario import RunConfig, initial_command_sections, plant_at_start
+
+    u = (0.58, 0.94, 0.58, 0.92, 0.71)
+    nominal, _ = plant_at_start(RunConfig())
+    low, _ = plant_at_start(RunConfig(start_sections=u))
+    assert low.measured_state()[2] < nominal.measured_state()[2] - 0.1  # p_CC lower
+    # the command in force at 1.5 s is the schedule's fraction of the point's sections
+    cmd = initial_command_sections(RunConfig(start_sections=u))
+    assert np.all(cmd <= np.array(u) + 1e-12) and np.all(cmd > 0.9 * np.array(u) - 1e-12)
+    with pytest.raises(ModelError, match="start sections"):
+        RunConfig(start_sections=(1.0, 1.0, 1.0, 1.0, -1.0))

@@ -19,6 +19,9 @@ pytestmark = pytest.mark.ros
 
 HERE = Path(__file__).resolve().parent
 T_END = 1.62  # 120 ticks, 13 control steps: enough to cross several control ticks
+# Seed 5's graph starts towards other sections than u = 1 (RunConfig.start_sections):
+# plant, actuator and controller must each take the parameter for the runs to match.
+START = {-1: None, 5: (0.9, 0.95, 0.9, 0.95, 0.9)}
 
 
 def params(**kw) -> list[str]:
@@ -34,6 +37,8 @@ def start_graph(start, env, tmp: Path, seed: int, controller: str = "mpc"):
     probe = start([HERE / "graph_probe.py", probe_out, "--reference", *ref], env)
     probe.wait_for_line(lambda s: "probe ready" in s, 30)
     run = dict(seed=seed, t_end_s=T_END)
+    if START[seed] is not None:
+        run["start_sections"] = list(START[seed])
     # the probe listens to every output, so each relay node waits for it too
     # (extra_subscribers, as for the recorder) before it subscribes to its input
     start(["-m", "lpre_controller.controller_node",
@@ -59,7 +64,7 @@ def in_process_runs():
     out = {}
     for seed in (-1, 5):
         run = run_closed_loop(build_controller("mpc"), np.ones(12), np.ones(5),
-                              RunConfig(seed=seed, t_end_s=T_END))
+                              RunConfig(seed=seed, t_end_s=T_END, start_sections=START[seed]))
         out[seed] = run
     return out
 

@@ -47,6 +47,7 @@ from .interface import StatusCode
 __all__ = [
     "NOMINAL_SETPOINT",
     "HOLD_FROM_S",
+    "START_MODES",
     "RunSpec",
     "RunResult",
     "RunExecutor",
@@ -68,6 +69,8 @@ __all__ = [
 
 #: (p_CC_r, MR_PI_r, MR_CC_r, MR_GG_r) of the nominal point (DESIGN.md order).
 NOMINAL_SETPOINT: tuple[float, float, float, float] = (1.0, 5.25, 6.0, 1.0)
+#: Where a run's start sequence ramps the valves (RunSpec.start).
+START_MODES = ("reference", "nominal")
 #: From this time on every constraint must hold (seed paper Sec. 4) [s].
 HOLD_FROM_S = 1.9
 #: Relative margin on the sectional-velocity limits when scoring (see scoring_limits).
@@ -84,7 +87,10 @@ class RunSpec:
 
     controller: registry kind (mpc, pid, lqr, ol); setpoint in DESIGN.md order;
     seed: dispersion seed (negative: the nominal engine); window [s];
-    keep_trace: also return the full trajectory (for plots).
+    keep_trace: also return the full trajectory (for plots); start: where the
+    start sequence ramps the valves, "reference" (the setpoint's u_r, as the
+    seed paper's open loop at each point) or "nominal" (u = 1 whatever the
+    setpoint).
     """
 
     controller: str
@@ -93,8 +99,11 @@ class RunSpec:
     t_start_s: float = 1.5
     t_end_s: float = 3.0
     keep_trace: bool = False
+    start: str = "reference"
 
     def __post_init__(self) -> None:
+        if self.start not in START_MODES:
+            raise ControllerError(f"start must be one of {START_MODES}, got {self.start!r}")
         sp = tuple(float(v) for v in self.setpoint)
         if len(sp) != 4 or not all(math.isfinite(v) and v > 0.0 for v in sp):
             raise ControllerError(f"setpoint must be 4 positive numbers (p_CC_r, MR_PI_r, "
@@ -104,8 +113,14 @@ class RunSpec:
             raise ControllerError(f"seed must be an integer, got {self.seed!r}")
         object.__setattr__(self, "seed", int(self.seed))
 
-    def config(self) -> RunConfig:
-        return RunConfig(seed=self.seed, t_start_s=self.t_start_s, t_end_s=self.t_end_s)
+    def config(self, u_r: Sequence[float] | None = None) -> RunConfig:
+        """The run's RunConfig; u_r (the setpoint's sections) is needed for start
+        "reference"."""
+        if self.start == "reference" and u_r is None:
+            raise ControllerError("a start towards the reference needs its u_r")
+        start = tuple(float(v) for v in u_r) if self.start == "reference" else None
+        return RunConfig(seed=self.seed, t_start_s=self.t_start_s, t_end_s=self.t_end_s,
+                         start_sections=start)
 
 
 @dataclass(frozen=True)
@@ -292,7 +307,7 @@ def run_one(spec: RunSpec, hold_from_s: float = HOLD_FROM_S) -> RunResult:
     try:
         x_r, u_r = reference_for(spec.setpoint)
         controller = build_controller(spec.controller)
-        run = run_closed_loop(controller, x_r, u_r, spec.config())
+        run = run_closed_loop(controller, x_r, u_r, spec.config(u_r))
         kpis = score_run(run.t, run.x, run.t_ctrl, run.u_cmd, spec.setpoint).as_dict()
     except Exception as err:  # noqa: BLE001 - one bad run must not end a campaign
         text = "".join(traceback.format_exception_only(type(err), err)).strip()
@@ -484,8 +499,9 @@ def sil_command(spec: RunSpec, out_dir: str | None = None) -> str:
     """The scripts/sil.py command that re-runs spec in the full ROS graph, recorded."""
     sp = " ".join(f"{v:g}" for v in spec.setpoint)
     out = out_dir or f"runs/{spec.controller}_seed{spec.seed}"
+    start = "" if spec.start == "reference" else f" --start {spec.start}"
     return (f"scripts/sil.py --controller {spec.controller} --setpoint {sp} "
-            f"--seed {spec.seed} --out {out}")
+            f"--seed {spec.seed}{start} --out {out}")
 
 
 _DIST_KEYS = ("settling_time_s", "overshoot_pct", "constraints_verified_s",

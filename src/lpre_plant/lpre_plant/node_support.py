@@ -15,6 +15,7 @@ import rclpy
 import rclpy.clock
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
 from . import interfaces as itf
@@ -97,15 +98,19 @@ def publish_vector(pub, t: float, values: Sequence[float] | np.ndarray, topic: s
 
 
 def declare_run_config(node: Node) -> RunConfig:
-    """Declare seed, t_start_s, t_end_s, tick_s, control_period_s; return the RunConfig."""
+    """Declare seed, start_sections, t_start_s, t_end_s, tick_s, control_period_s;
+    return the RunConfig. start_sections (5 doubles) is where the start sequence
+    ramps the valves; unset, the nominal sections."""
     d = RunConfig()
     seed = node.declare_parameter("seed", d.seed).value
+    start = node.declare_parameter("start_sections", Parameter.Type.DOUBLE_ARRAY).value
     t0 = node.declare_parameter("t_start_s", d.t_start_s).value
     t1 = node.declare_parameter("t_end_s", d.t_end_s).value
     tick = node.declare_parameter("tick_s", d.tick_s).value
     per = node.declare_parameter("control_period_s", d.control_period_s).value
     return RunConfig(seed=int(seed), t_start_s=float(t0), t_end_s=float(t1), tick_s=float(tick),
-                     control_period_s=float(per))
+                     control_period_s=float(per),
+                     start_sections=None if start is None else tuple(start))
 
 
 class ClockWatchdog:

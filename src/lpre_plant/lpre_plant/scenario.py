@@ -1,10 +1,12 @@
 """One run's set-up, shared by the SIL nodes and the in-process runner.
 
 A run is a seed (the start-sequence dispersion; negative for the nominal
-engine), the continuous-phase window and the two clocks: the plant/actuator
-tick and the controller period. Every node of the graph and the in-process
-runner derive their initial conditions from the same `RunConfig` with the
-same code, so they start bit-identical at t_start.
+engine), the sections the start sequence ramps the valves to (the nominal
+ones, or the operating point's open-loop command u_r), the continuous-phase
+window and the two clocks: the plant/actuator tick and the controller
+period. Every node of the graph and the in-process runner derive their
+initial conditions from the same `RunConfig` with the same code, so they
+start bit-identical at t_start.
 """
 
 from __future__ import annotations
@@ -27,8 +29,8 @@ from .start_sequence import (
 )
 from .valves import sections_from_angles
 
-__all__ = ["RunConfig", "dispersion_for", "sequence_for", "servo_at_start", "plant_at_start",
-           "CONTROL_PERIOD_S", "initial_command_sections"]
+__all__ = ["RunConfig", "dispersion_for", "base_sequence", "sequence_for", "servo_at_start",
+           "plant_at_start", "CONTROL_PERIOD_S", "initial_command_sections"]
 
 CONTROL_PERIOD_S = 0.01  # seed paper Sec. 3.2: 10 ms
 
@@ -42,10 +44,16 @@ class RunConfig:
     t_end_s: float = CONTINUOUS_PHASE_END_S
     tick_s: float = PLANT_TICK_S
     control_period_s: float = CONTROL_PERIOD_S
+    # Sections (5,) the start sequence ends at; None: nominal (u = 1).
+    start_sections: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.seed, (int, np.integer)):
             raise ModelError(f"seed must be an integer (negative: nominal), got {self.seed!r}")
+        if self.start_sections is not None:
+            object.__setattr__(self, "start_sections",
+                               tuple(float(v) for v in np.asarray(self.start_sections).ravel()))
+            base_sequence(self.start_sections)  # raises on a bad vector
         if not 0.0 <= self.t_start_s < self.t_end_s:
             raise ModelError(f"need 0 <= t_start < t_end, got {self.t_start_s}, {self.t_end_s}")
         if not 0.0 < self.tick_s <= self.control_period_s:
@@ -81,8 +89,15 @@ def dispersion_for(seed: int) -> Dispersion:
     return Dispersion() if seed < 0 else draw_dispersion(seed)
 
 
-def sequence_for(seed: int) -> StartSequence:
-    return dispersion_for(seed).apply_to_sequence(nominal_sequence())
+def base_sequence(start_sections=None) -> StartSequence:
+    """The undispersed start sequence ending at start_sections (None: nominal)."""
+    seq = nominal_sequence()
+    return seq if start_sections is None else seq.towards(start_sections)
+
+
+def sequence_for(seed: int, start_sections=None) -> StartSequence:
+    """The run's start sequence: dispersed by seed, ending at start_sections."""
+    return dispersion_for(seed).apply_to_sequence(base_sequence(start_sections))
 
 
 def _open_loop_ticks(t_start: float, tick: float) -> int:
@@ -95,7 +110,7 @@ def servo_at_start(config: RunConfig) -> tuple[ValveServo, np.ndarray]:
     Replays exactly the servo part of `run_open_loop` (the servo does not depend
     on the plant), so the actuator node starts where the plant's own run left it.
     """
-    seq = sequence_for(config.seed)
+    seq = sequence_for(config.seed, config.start_sections)
     servo = ValveServo()
     t = 0.0
     cmd = seq.angle_command(t)
@@ -114,7 +129,8 @@ def initial_command_sections(config: RunConfig) -> np.ndarray:
 
 def plant_at_start(config: RunConfig) -> tuple[Plant, ValveServo]:
     """Plant and servos at t_start, after the open-loop sequence of the run's seed."""
-    plant = build_plant(dispersion=dispersion_for(config.seed))
+    plant = build_plant(dispersion=dispersion_for(config.seed),
+                        sequence=base_sequence(config.start_sections))
     servo = ValveServo()
     n = _open_loop_ticks(config.t_start_s, config.tick_s)
     if n > 0:

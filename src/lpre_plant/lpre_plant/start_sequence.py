@@ -4,8 +4,10 @@ The real Vulcain 1 valve schedule, starter burn profile and igniter timing
 are not public (engine-data.md), so this is a designed, plausible sequence,
 kept here as data: a hydrogen lead through the chamber, the solid-propellant
 starter spinning the turbopumps, GG then chamber ignition, and the valves
-ramped towards their nominal angles. At 1.5 s the continuous phase begins;
-the nominal open-loop command then carries on to the nominal angles.
+ramped towards their final angles: the nominal ones by default, or those of
+the operating point's open-loop command (`StartSequence.towards`). At 1.5 s
+the continuous phase begins; the open-loop command then carries on to the
+final angles.
 
 A `Dispersion` perturbs sequence timing, starter flow and burn time, and
 chosen plant parameters; it is drawn from a seed, so the same seed always
@@ -21,7 +23,7 @@ import numpy as np
 
 from .errors import ModelError
 from .scaling import VALVES
-from .valves import nominal_angles
+from .valves import angles_from_sections, nominal_angles
 
 __all__ = [
     "StartSequence",
@@ -35,7 +37,7 @@ __all__ = [
 CONTINUOUS_PHASE_START_S = 1.5  # seed paper Sec. 2: continuous control from 1.5 s
 CONTINUOUS_PHASE_END_S = 3.0  # seed paper Sec. 4: simulations to 3 s
 
-# Valve command schedule: (time [s], fraction of the nominal angle) breakpoints,
+# Valve command schedule: (time [s], fraction of the final angle) breakpoints,
 # linear in between, held after the last one. Design rationale:
 #  VCH  hydrogen lead: cracks open at once to chill and purge the chamber
 #       circuit with tank-pressure flow, then follows the pump build-up.
@@ -72,6 +74,10 @@ class StartSequence:
     starter_rise_s: float = 0.03
     starter_tail_s: float = 0.35
     starter_peak_kg_s: float = 6.0
+    # Angles [rad] the schedule's fractions apply to; None: the nominal angles.
+    # Seed paper Sec. 4.1: the minimum and maximum open-loop commands come from
+    # the preprocessor, so a start towards another point ends at its u_r.
+    final_angles: tuple[float, ...] | None = None
     # Pyrotechnic igniters: GG lights when its LOX arrives, chamber likewise.
     gg_ignition_s: float = 0.28
     cc_ignition_s: float = 0.45
@@ -88,14 +94,33 @@ class StartSequence:
                 raise ModelError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.starter_rise_s + self.starter_tail_s >= self.starter_burn_s:
             raise ModelError("starter rise + tail-off must be shorter than the burn")
+        if self.final_angles is not None:
+            a = np.asarray(self.final_angles, dtype=float)
+            if a.shape != (len(VALVES),) or not np.all(np.isfinite(a)) or np.any(a <= 0.0):
+                raise ModelError(f"final_angles must be {len(VALVES)} finite angles > 0 [rad], "
+                                 f"got {self.final_angles!r}")
+
+    def towards(self, sections) -> StartSequence:
+        """The same sequence ramping the valves to the angles of `sections` (5,),
+        non-dimensional (u = 1: nominal); sections beyond [0, u_max] raise."""
+        u = np.asarray(sections, dtype=float)
+        if u.shape != (len(VALVES),):
+            raise ModelError(f"expected {len(VALVES)} start sections, got shape {u.shape}")
+        if not np.all(np.isfinite(u)) or np.any(u <= 0.0):
+            raise ModelError(f"start sections must be finite and > 0, got {u}")
+        return replace(self, final_angles=tuple(float(a) for a in angles_from_sections(u)))
+
+    def final(self) -> np.ndarray:
+        """The angles the sequence ends at [rad]."""
+        return nominal_angles() if self.final_angles is None else np.array(self.final_angles)
 
     def angle_command(self, t: float) -> np.ndarray:
-        """Open-loop valve angle commands [rad] at time t (nominal after the schedule)."""
+        """Open-loop valve angle commands [rad] at time t (final angles after the schedule)."""
         frac = np.array(
             [np.interp(t, [p[0] for p in self.schedule[v]], [p[1] for p in self.schedule[v]])
              for v in VALVES]
         )
-        return frac * nominal_angles()
+        return frac * self.final()
 
 
 @dataclass(frozen=True)
