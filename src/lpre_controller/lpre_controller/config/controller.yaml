@@ -12,9 +12,8 @@ lpre_controller:
       dt_s: 0.01
       n_p: 10
       n_u: 5
-      q_diag: [36.6438, 36.6438, 732.875, 36.6438, 3.66438, 3.66438, 10.0, 500.0, 500.0, 500.0, 500.0,
-        10.0]
-      r_diag: [0.01, 0.01, 0.01, 0.01, 0.01]
+      q_diag: [132.13, 132.13, 85315.9, 4265.8, 426.58, 426.58, 1406.05, 70302.4, 70302.4, 70302.4, 70302.4, 1406.05]
+      r_diag: [1.21339, 1.21339, 1.21339, 1.21339, 1.21339]
       integral_states: x_z
       kappa_fraction: 0.5
       n_scenarios: 3
@@ -31,7 +30,7 @@ lpre_controller:
       ellipsoid_tol: 1.0e-08
       max_cuts: 30
       daqp_primal_tol: 1.0e-09
-      k_i_diag_1_s: [12.3345, 12.3345, 12.3345, 12.3345, 12.3345]
+      k_i_diag_1_s: [38.4699, 38.4699, 38.4699, 38.4699, 38.4699]
       # Offset-free correction (offset_free.py; docs/controllers.md, "Offset-free
       # correction", has the runs behind these values): beta 0.05, a filter
       # time constant of ~0.2 s (0.1 leaves 0.09-0.11 % at 0.7; 0.02 has not
@@ -41,6 +40,8 @@ lpre_controller:
       # tracked error has stayed within 10 % for 0.1 s (the end of the start
       # transient; 4 % is never reached on some dispersed engines at 0.7, and
       # learning from the first step raised the nominal overshoot).
+      # These were chosen with the earlier plant and start (commit 898c6b1)
+      # and kept: scripts/tune_mpc.py tunes the weights above with them on.
       offset_free: true
       offset_free_gain: 0.05
       offset_free_max_shift: 1.0
