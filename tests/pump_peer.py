@@ -53,10 +53,16 @@ def main() -> None:
     wall0 = time.monotonic()
     while len(got) < n and time.monotonic() < deadline:
         handled += pump.spin_once(0.05)
-    while time.monotonic() - wall0 < 0.3:  # timers keep being served while pumping
+    while time.monotonic() - wall0 < 0.3:
         handled += pump.spin_once(0.05)
+    # timers keep being served while pumping: counted over 0.3 s with nothing queued
+    # (while messages wait, each executor service may go to one of them instead)
+    calls0, idle0 = timer_calls[0], time.monotonic()
+    while time.monotonic() - idle0 < 0.3:
+        handled += pump.spin_once(0.05)
+    idle_calls = timer_calls[0] - calls0
     time.sleep(0.1)
-    print(json.dumps({"got": got, "handled": handled, "timer_calls": timer_calls[0],
+    print(json.dumps({"got": got, "handled": handled, "timer_calls": idle_calls,
                       "before_clock": before_clock, "clock": clock.now_s()}), flush=True)
     clock.destroy()
     listener.destroy_node()
