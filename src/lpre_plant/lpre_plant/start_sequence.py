@@ -65,15 +65,17 @@ class StartSequence:
         default_factory=lambda: dict(_SCHEDULE)
     )
     # Solid-propellant starter: ignition time, burn time, tail-off, peak flow.
-    # 6 kg/s of ~1000 K gas (half the nominal GG flow) for 1.4 s spins the
-    # turbopumps up before and while the GG takes over [est]; the tail-off
+    # 5.4 kg/s of ~1000 K gas (0.45 of the nominal GG flow) for 1.4 s spins the
+    # turbopumps up before and while the GG takes over [est]. 6 kg/s spun the
+    # trimmed turbopumps (PlantExtras.turbine_efficiency_trim) to 1.14 of
+    # nominal at 1.26 s in the nominal start, past the 1.13 bound; the tail-off
     # ends at 1.45 s, just before the continuous phase, and a dispersed burn
     # time can reach into it (the exogenous starter flow of the seed paper).
     starter_ignition_s: float = 0.05
     starter_burn_s: float = 1.40
     starter_rise_s: float = 0.03
     starter_tail_s: float = 0.35
-    starter_peak_kg_s: float = 6.0
+    starter_peak_kg_s: float = 5.4
     # Angles [rad] the schedule's fractions apply to; None: the nominal angles.
     # Seed paper Sec. 4.1: the minimum and maximum open-loop commands come from
     # the preprocessor, so a start towards another point ends at its u_r.
