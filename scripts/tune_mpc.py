@@ -48,6 +48,7 @@ FLOW_IDX = [6, 7, 8, 9, 10, 11]
 TARGET_S = 1.9
 DEFAULT_K_I = 300.0  # lpre_controller.settings: K_I when the file leaves it out [1/s]
 N_Z_PAPER = 5  # the paper's x_z
+P_CC = 2  # index of p_CC in the state
 
 
 def settings_for(base: dict, z) -> dict:
@@ -64,12 +65,17 @@ def settings_for(base: dict, z) -> dict:
 
 
 def kpis_of(kind: str, settings: dict | None, ref, name: str, scaling) -> dict:
+    """The run's KPIs, plus its undershoot: the largest dip of p_CC below p_CC_r, % of it."""
     run = run_closed_loop(build_controller(kind, settings), ref.x_r, ref.u_r,
                           RunConfig(start_sections=tuple(ref.u_r)))
-    return compute_kpis(run.t, run.x, run.u_samples, scaling, POINTS[name]).as_dict()
+    k = compute_kpis(run.t, run.x, run.u_samples, scaling, POINTS[name]).as_dict()
+    p_r = POINTS[name][0]
+    k["undershoot_pct"] = max(0.0, 100.0 * (p_r - float(run.x[:, P_CC].min())) / p_r)
+    return k
 
 
-def score(settings: dict, refs: dict, scaling, ol_overshoot: dict) -> tuple[float, dict]:
+def score(settings: dict, refs: dict, scaling, ol_overshoot: dict,
+          undershoot_weight: float = 0.0) -> tuple[float, dict]:
     total, parts = 0.0, {}
     for name, ref in refs.items():
         k = kpis_of("mpc", settings, ref, name, scaling)
@@ -78,8 +84,10 @@ def score(settings: dict, refs: dict, scaling, ol_overshoot: dict) -> tuple[floa
         over = k["overshoot_pct"] or 0.0
         ver = k["constraints_verified_s"]
         late = 1.1 if ver is None else max(0.0, ver - TARGET_S)
-        j = static + 10.0 * late + max(0.0, over - ol_overshoot[name])
-        parts[name] = {"static_sum_pct": static, "overshoot_pct": over, "verified_s": ver}
+        j = (static + 10.0 * late + max(0.0, over - ol_overshoot[name])
+             + undershoot_weight * k["undershoot_pct"])
+        parts[name] = {"static_sum_pct": static, "overshoot_pct": over, "verified_s": ver,
+                       "undershoot_pct": k["undershoot_pct"]}
         total += j
     return total, parts
 
@@ -111,6 +119,9 @@ def main() -> None:
     ap.add_argument("--calls", type=int, default=30, help="closed-loop evaluations")
     ap.add_argument("--seed", type=int, default=0, help="optimiser seed")
     ap.add_argument("--write", action="store_true", help="write the best into controller.yaml")
+    ap.add_argument("--undershoot-weight", type=float, default=0.0,
+                    help="J adds this times the p_CC undershoot (%%) at each point "
+                         "(default 0: the paper's static error and overshoot only)")
     ap.add_argument("--apply", type=float, nargs=len(SPACE), metavar="Z", default=None,
                     help="skip the search: write these log10 multipliers (from a logged run)")
     args = ap.parse_args()
@@ -131,11 +142,14 @@ def main() -> None:
 
     def objective(z):
         try:
-            j, parts = score(settings_for(base, z), refs, scaling, ol_overshoot)
+            j, parts = score(settings_for(base, z), refs, scaling, ol_overshoot,
+                             args.undershoot_weight)
         except (ControllerError, SolverError) as err:  # weights the design cannot take
             j, parts = math.inf, {"error": str(err)}
         history.append((list(map(float, z)), j, parts))
-        print(f"{len(history):3d}  z = {np.round(z, 3)}  J = {j:.4f}", flush=True)
+        under = "" if "error" in parts else "  undershoot % " + " ".join(
+            f"{v['undershoot_pct']:.1f}" for v in parts.values())
+        print(f"{len(history):3d}  z = {np.round(z, 3)}  J = {j:.4f}{under}", flush=True)
         return j if math.isfinite(j) else 1e6
 
     baseline = objective([0.0] * len(SPACE))

@@ -12,8 +12,8 @@ lpre_controller:
       dt_s: 0.01
       n_p: 10
       n_u: 5
-      q_diag: [132.13, 132.13, 85315.9, 4265.8, 426.58, 426.58, 1406.05, 70302.4, 70302.4, 70302.4, 70302.4, 1406.05]
-      r_diag: [1.21339, 1.21339, 1.21339, 1.21339, 1.21339]
+      q_diag: [2766.95, 2766.95, 66531.9, 3326.6, 332.66, 332.66, 7709.05, 385452, 385452, 385452, 385452, 7709.05]
+      r_diag: [0.0443609, 0.0443609, 0.0443609, 0.0443609, 0.0443609]
       integral_states: x_z
       kappa_fraction: 0.5
       n_scenarios: 3
@@ -30,7 +30,7 @@ lpre_controller:
       ellipsoid_tol: 1.0e-08
       max_cuts: 30
       daqp_primal_tol: 1.0e-09
-      k_i_diag_1_s: [38.4699, 38.4699, 38.4699, 38.4699, 38.4699]
+      k_i_diag_1_s: [143.589, 143.589, 143.589, 143.589, 143.589]
       # Offset-free correction (offset_free.py; docs/controllers.md, "Offset-free
       # correction", has the runs behind these values): beta 0.05, a filter
       # time constant of ~0.2 s (0.1 leaves 0.09-0.11 % at 0.7; 0.02 has not
