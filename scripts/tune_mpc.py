@@ -102,7 +102,9 @@ def write_tuning(settings: dict) -> None:
     stop = end.start() if end else len(text)
     section = text[mpc:stop]
     for key in ("q_diag", "r_diag", "k_i_diag_1_s"):
-        values = ", ".join(f"{float(v):.6g}" for v in settings[key])
+        # repr of the rounded float keeps a decimal point (385452.0, not 385452):
+        # rcl's parameter-file parser refuses a list mixing integers and doubles
+        values = ", ".join(repr(float(f"{float(v):.6g}")) for v in settings[key])
         section, n = re.subn(rf"(\n\s+{key}: )\[[^\]]*\]", rf"\g<1>[{values}]", section)
         if n != 1:
             raise SystemExit(f"{path}: expected one {key} in the mpc section, found {n}")

@@ -53,3 +53,23 @@ def test_bad_tuning_input_is_refused(tmp_path, kind, content, match):
         path.write_text(content)
     with pytest.raises(ControllerError, match=match):
         load_tuning(kind, path)
+
+
+def test_tuning_file_lists_have_one_type_each():
+    """rcl's --params-file parser refuses a sequence mixing integers and doubles
+    (`[7709.05, 385452]`), which the controller node would die on at start."""
+    import yaml
+
+    doc = yaml.safe_load(tuning_file().read_text())
+
+    def lists(node, path=""):
+        if isinstance(node, dict):
+            for k, v in node.items():
+                yield from lists(v, f"{path}/{k}")
+        elif isinstance(node, list):
+            yield path, node
+
+    found = list(lists(doc))
+    assert any(p.endswith("/q_diag") for p, _ in found)
+    for path, values in found:
+        assert len({type(v) for v in values}) == 1, f"{path} mixes types: {values}"
