@@ -11,7 +11,7 @@ usage() {
     cat <<EOF
 usage: $PROG [--controller {mpc,pid,lqr,ol}]
              [--point {nominal,minimum,maximum} | --setpoint P_CC MR_PI MR_CC MR_GG]
-             [--seed N] [--realtime] [--out DIR]
+             [--seed N] [--start {reference,nominal}] [--realtime] [--out DIR]
 
 One closed-loop software-in-the-loop run of the engine start-up: plant,
 actuator, conversion, preprocessor and controller as separate ROS 2
@@ -30,6 +30,10 @@ options:
                         non-dimensional, mixture ratios); positive numbers
   --seed N              dispersion seed, integer 0..4294967295 (default: the
                         nominal engine and sequence, no dispersion)
+  --start S             where the start sequence ramps the valves: reference
+                        (default: the setpoint's open-loop command u_r, as the
+                        seed paper's open loop) or nominal (u = 1 whatever the
+                        setpoint)
   --realtime            pace the plant by the wall clock (default: lockstep)
   --out DIR             output directory (default: runs/sil-CONTROLLER-POINT-UTCTIME)
   -h, --help            show this help and exit
@@ -57,6 +61,7 @@ controller="mpc"
 point=""
 setpoint=()
 seed="-1"
+start="reference"
 realtime=0
 out=""
 
@@ -73,7 +78,7 @@ while [ "$#" -gt 0 ]; do
             usage
             exit 0
             ;;
-        --controller | --point | --seed | --out)
+        --controller | --point | --seed | --start | --out)
             [ "$#" -ge 1 ] || die_usage "$arg needs a value"
             value="$1"
             shift
@@ -94,6 +99,12 @@ while [ "$#" -gt 0 ]; do
                     [[ "$value" =~ ^[0-9]{1,10}$ ]] && [ "$value" -le 4294967295 ] \
                         || die_usage "--seed must be an integer 0..4294967295; got '$value'"
                     seed="$value"
+                    ;;
+                --start)
+                    case "$value" in
+                        reference | nominal) start="$value" ;;
+                        *) die_usage "--start must be reference or nominal; got '$value'" ;;
+                    esac
                     ;;
                 --out)
                     [ -n "$value" ] || die_usage "--out needs a directory"
@@ -148,4 +159,4 @@ fi
 source "$(dirname "${BASH_SOURCE[0]}")/bootstrap_venv.sh"
 
 exec "$LPRE_PYTHON" "$LPRE_ROOT/scripts/sil.py" --controller "$controller" "${target_args[@]}" \
-    --seed "$seed" "${mode_args[@]}" --out "$out"
+    --seed "$seed" --start "$start" "${mode_args[@]}" --out "$out"

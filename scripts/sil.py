@@ -27,6 +27,7 @@ from pathlib import Path
 
 from lpre_controller.registry import tuning_file
 from lpre_plant.interfaces import TOPIC_REFERENCE
+from lpre_preproc.errors import SetpointError
 
 ROOT = Path(__file__).resolve().parent.parent
 SIL_PARAMS = ROOT / "src" / "lpre_plant" / "lpre_plant" / "config" / "sil.yaml"
@@ -148,7 +149,11 @@ def main(argv=None) -> int:
         # every output is heard by the recorder too: nodes wait for it before starting
         run = {"seed": args.seed, "mode": mode, "extra_subscribers": 0 if args.no_record else 1}
         if args.start == "reference":
-            run["start_sections"] = start_sections(setpoint)
+            try:
+                run["start_sections"] = start_sections(setpoint)
+            except SetpointError as err:  # refused before any process starts
+                print(f"sil: setpoint {setpoint} refused: {err}", file=sys.stderr, flush=True)
+                return 2
         if args.t_end is not None:
             run["t_end_s"] = args.t_end
         t0 = time.monotonic()

@@ -23,7 +23,8 @@ def test_run_sil_help_lists_the_design_options(repo_root):
     result = run_script(repo_root, "run_sil.sh", "--help")
 
     assert result.returncode == 0
-    for option in ("--controller", "--point", "--setpoint", "--seed", "--realtime", "--out"):
+    for option in ("--controller", "--point", "--setpoint", "--seed", "--start", "--realtime",
+                   "--out"):
         assert option in result.stdout
     for output in ("run.mcap", "kpis.json", ".png"):
         assert output in result.stdout
@@ -38,6 +39,8 @@ BAD_ARGUMENTS = [
     ("--setpoint 1 nan 6 1", "MR_PI must be a positive number; got 'nan'"),
     ("--point nominal --setpoint 1 5.25 6 1", "either --point or --setpoint, not both"),
     ("--seed 1.5", "--seed must be an integer 0..4294967295; got '1.5'"),
+    ("--start target", "--start must be reference or nominal; got 'target'"),
+    ("--start", "--start needs a value"),
     ("--out=", "--out needs a directory"),
     ("--out README.md", "--out 'README.md' exists and is not a directory"),
     ("--fast", "unrecognised argument '--fast'"),

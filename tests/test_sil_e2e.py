@@ -45,6 +45,36 @@ def test_run_sil_nominal_mpc_writes_recording_kpis_and_plots(ros_env, tmp_path):
     assert counts["/lpre/reference"] == 1
 
 
+def test_sil_refuses_an_infeasible_setpoint_before_starting_any_node(ros_env, tmp_path):
+    """The start towards the setpoint needs its u_r: a setpoint the preprocessor
+    refuses ends the launcher at once with the reason, and no node is started."""
+    out = tmp_path / "bad"
+    res = subprocess.run([sys.executable, str(ROOT / "scripts" / "sil.py"), "--setpoint", "1.3",
+                          "5.25", "6", "1", "--out", str(out)], env=ros_env, cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert "refused" in res.stderr and "A_VGH" in res.stderr
+    assert not (out / "pids.json").exists()
+    assert not list((out / "logs").glob("*.log"))
+
+
+def test_nominal_start_option_reaches_the_nodes(ros_env, tmp_path):
+    """--start nominal at the minimum point: the run starts from the nominal start
+    (p_CC 1.049 at 1.5 s), not from the start towards 0.7 (0.805)."""
+    from lpre_plant.bag import read_vectors
+
+    p0 = {}
+    for start in ("reference", "nominal"):
+        proc = _sil(ros_env, tmp_path / start, -1, "--point", "minimum", "--start", start,
+                    "--t-end", "1.52")
+        text, _ = proc.communicate(timeout=300)
+        assert proc.returncode == 0, text
+        state = read_vectors(tmp_path / start / "run.mcap")["/lpre/state"]
+        p0[start] = float(state.data[0, 2])
+    assert p0["reference"] == pytest.approx(0.805, abs=0.002)
+    assert p0["nominal"] == pytest.approx(1.049, abs=0.002)
+
+
 def _sil(env, out: Path, seed: int, *extra: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, str(ROOT / "scripts" / "sil.py"), "--controller",
                              "lqr", "--seed", str(seed), "--out", str(out), "--no-report",
