@@ -11,7 +11,8 @@ usage() {
     cat <<EOF
 usage: $PROG [--controller {mpc,pid,lqr,ol}]
              [--point {nominal,minimum,maximum} | --setpoint P_CC MR_PI MR_CC MR_GG]
-             [--seed N] [--start {reference,nominal}] [--realtime] [--out DIR]
+             [--seed N] [--start {reference,nominal}] [--throttle] [--realtime]
+             [--out DIR]
 
 One closed-loop software-in-the-loop run of the engine start-up: plant,
 actuator, conversion, preprocessor and controller as separate ROS 2
@@ -34,6 +35,9 @@ options:
                         (default: the setpoint's open-loop command u_r, as the
                         seed paper's open loop) or nominal (u = 1 whatever the
                         setpoint)
+  --throttle            after the start-up, follow the default throttle profile
+                        (1.0 -> 0.7 -> 1.2 -> 1.0, to 8.6 s) played on
+                        /lpre/setpoint by lpre_controller.throttle_node
   --realtime            pace the plant by the wall clock (default: lockstep)
   --out DIR             output directory (default: runs/sil-CONTROLLER-POINT-UTCTIME)
   -h, --help            show this help and exit
@@ -62,6 +66,7 @@ point=""
 setpoint=()
 seed="-1"
 start="reference"
+throttle=0
 realtime=0
 out=""
 
@@ -125,6 +130,9 @@ while [ "$#" -gt 0 ]; do
         --realtime)
             realtime=1
             ;;
+        --throttle)
+            throttle=1
+            ;;
         *)
             die_usage "unrecognised argument '$arg'"
             ;;
@@ -150,6 +158,7 @@ fi
 
 mode_args=()
 [ "$realtime" -eq 0 ] || mode_args=(--realtime)
+[ "$throttle" -eq 0 ] || mode_args+=(--throttle)
 if [ "${#setpoint[@]}" -gt 0 ]; then
     target_args=(--setpoint "${setpoint[@]}")
 else

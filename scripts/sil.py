@@ -31,6 +31,7 @@ from lpre_preproc.errors import SetpointError
 
 ROOT = Path(__file__).resolve().parent.parent
 SIL_PARAMS = ROOT / "src" / "lpre_plant" / "lpre_plant" / "config" / "sil.yaml"
+THROTTLE_END_S = 8.6  # the end of reference_schedule.default_profile()
 POINTS = {
     "nominal": (1.0, 5.25, 6.0, 1.0),
     "minimum": (0.7, 5.25, 6.0, 1.0),
@@ -52,7 +53,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--no-record", action="store_true", help="run without the recorder")
     ap.add_argument("--no-report", action="store_true", help="skip scripts/report.py")
     ap.add_argument("--timeout", type=float, default=120.0, help="wall-time limit of the run [s]")
-    ap.add_argument("--t-end", type=float, default=None, help="end of the run [s] (default 3)")
+    ap.add_argument("--t-end", type=float, default=None,
+                    help="end of the run [s] (default 3; 8.6 with --throttle)")
+    ap.add_argument("--throttle", action="store_true",
+                    help="after the start-up, play the default throttle profile on "
+                         "/lpre/setpoint (lpre_controller.throttle_node)")
     return ap.parse_args(argv)
 
 
@@ -156,6 +161,8 @@ def main(argv=None) -> int:
                 return 2
         if args.t_end is not None:
             run["t_end_s"] = args.t_end
+        elif args.throttle:
+            run["t_end_s"] = THROTTLE_END_S
         t0 = time.monotonic()
         try:
             if not args.no_record:
@@ -164,6 +171,9 @@ def main(argv=None) -> int:
                         {"setpoint": list(setpoint)})
             graph.start("controller", ["-m", "lpre_controller.controller_node"],
                         {**run, "controller": args.controller}, params_file=tuning_file())
+            if args.throttle:
+                graph.start("throttle", ["-m", "lpre_controller.throttle_node"],
+                            {"subscribers": 1 if args.no_record else 2})
             graph.start("conversion", ["-m", "lpre_plant.conversion_node"],
                         {"extra_subscribers": run["extra_subscribers"]}, SIL_PARAMS)
             graph.start("actuator", ["-m", "lpre_plant.actuator_node"], run, SIL_PARAMS)
@@ -176,6 +186,12 @@ def main(argv=None) -> int:
                     graph.wait_for_log("recorder",
                                        f'"event": "first", "topic": "{TOPIC_REFERENCE}"',
                                        args.timeout)
+                except RuntimeError as err:
+                    print(f"sil: {err}; stopping the graph", file=sys.stderr, flush=True)
+                    return 1
+            if args.throttle:
+                try:  # the preprocessor (and recorder) must hear every setpoint
+                    graph.wait_for_log("throttle", "ready:", args.timeout)
                 except RuntimeError as err:
                     print(f"sil: {err}; stopping the graph", file=sys.stderr, flush=True)
                     return 1

@@ -23,8 +23,8 @@ def test_run_sil_help_lists_the_design_options(repo_root):
     result = run_script(repo_root, "run_sil.sh", "--help")
 
     assert result.returncode == 0
-    for option in ("--controller", "--point", "--setpoint", "--seed", "--start", "--realtime",
-                   "--out"):
+    for option in ("--controller", "--point", "--setpoint", "--seed", "--start", "--throttle",
+                   "--realtime", "--out"):
         assert option in result.stdout
     for output in ("run.mcap", "kpis.json", ".png"):
         assert output in result.stdout

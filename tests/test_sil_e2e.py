@@ -196,3 +196,43 @@ def test_realtime_run_is_paced_by_the_wall_clock_and_counts_deadline_misses(ros_
     assert np.all(np.diff(misses) >= 0)  # a running count
     assert misses[-1] <= misses_logged
     assert steps + misses_logged >= 45, ctl
+
+
+def test_throttle_profile_through_the_graph(ros_env, tmp_path):
+    """sil.py --throttle: the throttle node plays the default profile on
+    /lpre/setpoint, rate-limited; the preprocessor answers every setpoint with a
+    reference; the MPC follows: every limit holds from 1.9 s, the plateaus at 0.7
+    and back at 1.0 end within 0.1 % in p_CC, the 1.2 plateau (A_VGH at full
+    opening) within 1.5 %."""
+    from lpre_plant.bag import read_vectors
+
+    out = tmp_path / "thr"
+    res = subprocess.run([sys.executable, str(ROOT / "scripts" / "sil.py"), "--controller", "mpc",
+                          "--throttle", "--out", str(out)], env=ros_env, cwd=ROOT,
+                         capture_output=True, text=True, timeout=400)
+    assert res.returncode == 0, res.stdout + res.stderr
+    v = read_vectors(out / "run.mcap")
+    sp, ref, st = v["/lpre/setpoint"], v["/lpre/reference"], v["/lpre/state"]
+    assert sp.t[0] == pytest.approx(3.0, abs=0.02)  # nothing before the profile starts
+    assert len(ref.t) == len(sp.t) + 1  # the initial reference, then one per setpoint
+    rate = np.abs(np.diff(sp.data[:, 0])) / np.maximum(np.diff(sp.t), 1e-9)
+    assert np.all(rate <= 0.5 * 1.05 + 1e-6)  # the limiter, up to clock sampling
+    assert set(np.round(sp.data[:, 0], 6)) >= {0.7, 1.2, 1.0}
+    assert np.allclose(sp.data[:, 1:], [5.25, 6.0, 1.0])
+    kpis = json.loads((out / "kpis.json").read_text())
+    assert kpis["constraints_verified_s"] is not None and kpis["constraints_verified_s"] <= 1.9
+    for t0, t1, p, tol in ((5.1, 5.2, 0.7, 1e-3), (7.1, 7.2, 1.2, 1.5e-2), (8.5, 8.6, 1.0, 1e-3)):
+        m = (st.t >= t0) & (st.t <= t1)
+        assert abs(st.data[m, 2].mean() - p) / p < tol, (p, st.data[m, 2].mean())
+
+
+@pytest.mark.parametrize(("param", "message"), [
+    ("profile:=[3.0]", "profile must be pairs"),
+    ("mixture_ratios:=[5.25, 6.0]", "mixture_ratios must be 3 positive numbers"),
+])
+def test_throttle_node_refuses_bad_parameters(ros_env, param, message):
+    res = subprocess.run([sys.executable, "-m", "lpre_controller.throttle_node", "--ros-args",
+                          "-p", param], env=ros_env, cwd=ROOT, capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert message in res.stderr

@@ -216,3 +216,38 @@ def test_throttle_script_short_ramp(repo_root, tmp_path):
     for name in ("throttle_tracking.png", "throttle_constraints.png", "throttle_map.png",
                  "throttle.md"):
         assert (tmp_path / name).stat().st_size > 0
+
+
+def test_setpoint_limiter_moves_at_the_rate_and_is_due_every_dp():
+    from lpre_controller.reference_schedule import SetpointLimiter, ThrottleProfile
+
+    lim = SetpointLimiter(ThrottleProfile(((3.0, 1.0), (3.0, 0.7))), rate_max_per_s=0.5,
+                          relinearise_dp=0.01)
+    assert lim.update(3.0) == pytest.approx(0.7)  # first update: the demand itself
+    lim = SetpointLimiter(ThrottleProfile(((0.0, 1.0), (3.0, 1.0), (3.0, 0.7))), 0.5, 0.01)
+    lim.reset(2.99)
+    assert lim.due()  # the first time
+    due_at = []
+    for k in range(1, 1000):
+        t = 2.99 + 0.001 * k
+        p = lim.update(t)
+        if lim.due():
+            due_at.append((t, p))
+    # the step is limited to 0.5 /s and lands on 0.7 exactly; due every 0.01, then at rest
+    ps = [p for _, p in due_at]
+    assert ps[-1] == 0.7 and np.all(np.diff(ps) < 0)
+    assert np.allclose(np.diff(ps)[:-1], -0.01, atol=6e-4)
+    t_land = due_at[-1][0]
+    assert t_land == pytest.approx(3.0 + 0.3 / 0.5, abs=2e-3)
+    lim.update(5.0)
+    assert not lim.due()  # at rest on a demand that does not move: nothing new
+
+
+def test_throttle_node_profile_parameter_is_checked():
+    from lpre_controller.throttle_node import profile_from_flat
+
+    prof = profile_from_flat([3.0, 1.0, 4.0, 0.7])
+    assert prof.points == ((3.0, 1.0), (4.0, 0.7))
+    for bad in ([], [3.0], [3.0, 1.0, 4.0], [4.0, 1.0, 3.0, 0.7], [3.0, -1.0]):
+        with pytest.raises(ScheduleError):
+            profile_from_flat(bad)

@@ -29,6 +29,7 @@ setup(
     entry_points={
         "console_scripts": [
             "controller_node = lpre_controller.controller_node:main",
+            "throttle_node = lpre_controller.throttle_node:main",
         ],
     },
 )

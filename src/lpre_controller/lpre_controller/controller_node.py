@@ -24,13 +24,10 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import sys
 import time
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from lpre_plant import interfaces as itf
@@ -43,6 +40,7 @@ from lpre_plant.node_support import (
     declare_extra_subscribers,
     declare_run_config,
     publish_vector,
+    run_node,
     spin_until,
     vector_publisher,
 )
@@ -181,31 +179,25 @@ class ControllerNode(Node):
         publish_vector(self.pub_status, t, vals, itf.TOPIC_CONTROLLER_STATUS)
 
 
+def _serve(node: ControllerNode) -> None:
+    # the 1 kHz states are pumped; realtime samples the newest after each take
+    spin_until(node, node.watchdog.stalled, {itf.TOPIC_STATE},
+               after=node.sample if node.mode == "realtime" else None)
+    if node.watchdog.stalled():
+        node.get_logger().info("the plant has left the graph (no /clock publisher)")
+
+
+def _report(node: ControllerNode) -> None:
+    print(f"[lpre_controller] stopping after {node.steps} steps: "
+          f"{node.deadline_misses} deadline miss(es), "
+          f"{node.references_refused} reference(s) refused, "
+          f"{node.reference_in.rejected} malformed reference(s) and "
+          f"{node.state_in.rejected if node.state_in else 0} malformed state(s) dropped",
+          flush=True)
+
+
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ControllerNode()
-        # the 1 kHz states are pumped; realtime samples the newest after each take
-        spin_until(node, node.watchdog.stalled, {itf.TOPIC_STATE},
-                   after=node.sample if node.mode == "realtime" else None)
-        if node.watchdog.stalled():
-            node.get_logger().info("the plant has left the graph (no /clock publisher)")
-    except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C / SIGINT
-        pass
-    finally:
-        if node is not None:
-            # printed, not logged: after a SIGINT the ROS context may be shut down
-            print(f"[lpre_controller] stopping after {node.steps} steps: "
-                  f"{node.deadline_misses} deadline miss(es), "
-                  f"{node.references_refused} reference(s) refused, "
-                  f"{node.reference_in.rejected} malformed reference(s) and "
-                  f"{node.state_in.rejected if node.state_in else 0} malformed state(s) dropped",
-                  flush=True)
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    sys.exit(0)
+    run_node(ControllerNode, _serve, args, on_stop=_report)
 
 
 if __name__ == "__main__":

@@ -44,6 +44,7 @@ __all__ = [
     "ScheduleMode",
     "ScheduledReference",
     "ReferenceSchedule",
+    "SetpointLimiter",
     "ScheduleError",
     "ScheduledRun",
     "default_profile",
@@ -212,16 +213,77 @@ class ScheduledReference:
     relinearise: bool
 
 
+class SetpointLimiter:
+    """The rate-limited p_CC_r setpoint of a profile, and when it has moved enough
+    to act on (re-linearise a controller, or publish a new setpoint).
+
+    `update(t)` moves the setpoint towards the profile's demand by at most
+    `rate_max_per_s` (t - t_last); `due()` says whether it has moved by
+    `relinearise_dp` since the last time it was due, or has come to rest on a
+    demand that no longer moves (and the first time). Pure: the in-process
+    `ReferenceSchedule` and the graph's throttle node (throttle_node.py) share it.
+    """
+
+    def __init__(self, profile: ThrottleProfile, rate_max_per_s: float = 0.5,
+                 relinearise_dp: float = 0.01) -> None:
+        if not (math.isfinite(rate_max_per_s) and rate_max_per_s > 0.0):
+            raise ScheduleError(f"rate_max_per_s must be positive, got {rate_max_per_s}")
+        if not (math.isfinite(relinearise_dp) and relinearise_dp > 0.0):
+            raise ScheduleError(f"relinearise_dp must be positive, got {relinearise_dp}")
+        self.profile = profile
+        self.rate_max_per_s = float(rate_max_per_s)
+        self.relinearise_dp = float(relinearise_dp)
+        self.t: float | None = None
+        self.p = float("nan")
+        self.demand = float("nan")
+        self._p_due = float("nan")
+        self._demand_before = float("nan")
+
+    def reset(self, t_s: float, p_cc: float | None = None) -> float:
+        """Start at t_s with the setpoint at p_cc (default: the demand at t_s)."""
+        self.p = self.profile.demand(t_s) if p_cc is None else float(p_cc)
+        self.t = float(t_s)
+        self._p_due, self._demand_before = float("nan"), float("nan")
+        self.demand = self.profile.demand(t_s)
+        return self.p
+
+    def update(self, t_s: float) -> float:
+        """Advance the setpoint to t_s (not before the last update); the new setpoint."""
+        if self.t is None:
+            return self.reset(t_s)
+        if t_s < self.t - _EPS:
+            raise ScheduleError(f"time went back: {t_s} after {self.t}")
+        self._demand_before = self.demand
+        self.demand = self.profile.demand(t_s)
+        step = self.rate_max_per_s * (t_s - self.t)
+        gap = self.demand - self.p
+        # within one step: land on the demand exactly (no rounding residue to chase)
+        self.p = self.demand if abs(gap) <= step + 1e-9 else self.p + math.copysign(step, gap)
+        self.t = float(t_s)
+        return self.p
+
+    def due(self) -> bool:
+        """Moved by relinearise_dp since the last due time, or come to rest (see class)."""
+        if not math.isfinite(self._p_due):
+            due = True
+        else:
+            moved = abs(self.p - self._p_due)
+            # at rest: the setpoint has reached a demand that no longer moves
+            at_rest = (abs(self.demand - self.p) <= _EPS
+                       and abs(self.demand - self._demand_before) <= _EPS)
+            due = moved > 1e-9 and (moved >= self.relinearise_dp - _EPS or at_rest)
+        if due:
+            self._p_due = self.p
+        return due
+
+
 class ReferenceSchedule:
     """Rate-limited p_CC_r setpoint and its reference from the grid (see module doc)."""
 
     def __init__(self, grid: ReferenceGrid, profile: ThrottleProfile,
                  rate_max_per_s: float = 0.5, mode: ScheduleMode | str = ScheduleMode.INTERPOLATE,
                  relinearise_dp: float = 0.01) -> None:
-        if not (math.isfinite(rate_max_per_s) and rate_max_per_s > 0.0):
-            raise ScheduleError(f"rate_max_per_s must be positive, got {rate_max_per_s}")
-        if not (math.isfinite(relinearise_dp) and relinearise_dp > 0.0):
-            raise ScheduleError(f"relinearise_dp must be positive, got {relinearise_dp}")
+        self.limiter = SetpointLimiter(profile, rate_max_per_s, relinearise_dp)
         try:
             self.mode = ScheduleMode(mode)
         except ValueError:
@@ -233,43 +295,33 @@ class ReferenceSchedule:
             raise ScheduleError(f"the profile asks for p_CC_r in [{plo:g}, {phi:g}], the grid "
                                 f"covers [{lo:g}, {hi:g}]")
         self.grid, self.profile = grid, profile
-        self.rate_max_per_s = float(rate_max_per_s)
-        self.relinearise_dp = float(relinearise_dp)
-        self._t: float | None = None
-        self._p = float("nan")
-        self._p_lin = float("nan")
+        self.rate_max_per_s = self.limiter.rate_max_per_s
+        self.relinearise_dp = self.limiter.relinearise_dp
         self._node = -1
-        self._demand = float("nan")
 
     @property
     def setpoint(self) -> float:
         """The rate-limited p_CC_r of the last update (NaN before the first)."""
-        return self._p
+        return self.limiter.p
 
     def reset(self, t_s: float, p_cc: float | None = None) -> ScheduledReference:
         """Start at t_s with the setpoint at p_cc (default: the demand at t_s)."""
         p = self.profile.demand(t_s) if p_cc is None else float(p_cc)
         self.grid._check(p)
-        self._t, self._p = float(t_s), p
-        self._p_lin, self._node, self._demand = float("nan"), -1, float("nan")
-        return self._emit(self.profile.demand(t_s))
+        self.limiter.reset(t_s, p)
+        self._node = -1
+        return self._emit()
 
     def update(self, t_s: float) -> ScheduledReference:
         """Advance the setpoint to t_s (not before the last update) and give the reference."""
-        if self._t is None:
+        if self.limiter.t is None:
             return self.reset(t_s)
-        if t_s < self._t - _EPS:
-            raise ScheduleError(f"time went back: {t_s} after {self._t}")
-        demand = self.profile.demand(t_s)
-        step = self.rate_max_per_s * (t_s - self._t)
-        gap = demand - self._p
-        # within one step: land on the demand exactly (no rounding residue to chase)
-        self._p = demand if abs(gap) <= step + 1e-9 else self._p + math.copysign(step, gap)
-        self._t = float(t_s)
-        return self._emit(demand)
+        self.limiter.update(t_s)
+        return self._emit()
 
-    def _emit(self, demand: float) -> ScheduledReference:
-        p = self._p
+    def _emit(self) -> ScheduledReference:
+        lim = self.limiter
+        p = lim.p
         node = self.grid.nearest(p)
         if self.mode is ScheduleMode.SWITCH:
             x_r, u_r = self.grid.x_r[node].copy(), self.grid.u_r[node].copy()
@@ -278,17 +330,10 @@ class ReferenceSchedule:
         else:
             x_r, u_r = self.grid.interpolate(p)
             p_ref = p
-            if not math.isfinite(self._p_lin):
-                relin = True
-            else:
-                moved = abs(p - self._p_lin)
-                # at rest: the setpoint has reached a demand that no longer moves
-                at_rest = abs(demand - p) <= _EPS and abs(demand - self._demand) <= _EPS
-                relin = moved > 1e-9 and (moved >= self.relinearise_dp - _EPS or at_rest)
+            relin = lim.due()
         if relin:
-            self._p_lin, self._node = p, node
-        self._demand = demand
-        return ScheduledReference(t_s=float(self._t), demand=float(demand), p_cc_r=p_ref,
+            self._node = node
+        return ScheduledReference(t_s=float(lim.t), demand=float(lim.demand), p_cc_r=p_ref,
                                   x_r=x_r, u_r=u_r, node=node, relinearise=relin)
 
 

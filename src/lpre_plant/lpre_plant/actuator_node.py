@@ -15,10 +15,6 @@ Run: python -m lpre_plant.actuator_node [--ros-args -p seed:=3 ...]
 
 from __future__ import annotations
 
-import sys
-
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from . import interfaces as itf
@@ -29,6 +25,7 @@ from .node_support import (
     declare_extra_subscribers,
     declare_run_config,
     publish_vector,
+    run_node,
     spin_until,
     vector_publisher,
 )
@@ -80,24 +77,15 @@ class ActuatorNode(Node):
             self.ticks += 1
 
 
+def _serve(node: ActuatorNode) -> None:
+    spin_until(node, node.watchdog.stalled, {itf.TOPIC_ANGLES_CMD, itf.TOPIC_STATE})
+    if node.watchdog.stalled():
+        node.get_logger().info("the plant has left the graph (no /clock publisher); "
+                               f"stopping after {node.ticks} ticks")
+
+
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ActuatorNode()
-        spin_until(node, node.watchdog.stalled, {itf.TOPIC_ANGLES_CMD, itf.TOPIC_STATE})
-        if node.watchdog.stalled():
-            node.get_logger().info(
-                "the plant has left the graph (no /clock publisher); "
-                f"stopping after {node.ticks} ticks")
-    except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C / SIGINT
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    sys.exit(0)
+    run_node(ActuatorNode, _serve, args)
 
 
 if __name__ == "__main__":

@@ -8,11 +8,7 @@ Run: python -m lpre_plant.conversion_node
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from . import interfaces as itf
@@ -22,6 +18,7 @@ from .node_support import (
     WhenMatched,
     declare_extra_subscribers,
     publish_vector,
+    run_node,
     spin_until,
     vector_publisher,
 )
@@ -56,23 +53,14 @@ class ConversionNode(Node):
         publish_vector(self.pub, t, angles_from_sections(u, clamp=True), itf.TOPIC_ANGLES_CMD)
 
 
+def _serve(node: ConversionNode) -> None:
+    spin_until(node, node.watchdog.stalled, {itf.TOPIC_SECTIONS_CMD})
+    if node.watchdog.stalled():
+        node.get_logger().info("the plant has left the graph (no /clock publisher); stopping")
+
+
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ConversionNode()
-        spin_until(node, node.watchdog.stalled, {itf.TOPIC_SECTIONS_CMD})
-        if node.watchdog.stalled():
-            node.get_logger().info("the plant has left the graph (no /clock publisher); "
-                                   "stopping")
-    except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C / SIGINT
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    sys.exit(0)
+    run_node(ConversionNode, _serve, args)
 
 
 if __name__ == "__main__":

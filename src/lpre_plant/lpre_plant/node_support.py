@@ -7,13 +7,15 @@ settings, and translate topics with `VectorInput` / `publish_vector`.
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable, Collection, Sequence
+from pathlib import Path
 
 import numpy as np
 import rclpy
 import rclpy.clock
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
@@ -24,7 +26,8 @@ from .input_pump import InputPump
 from .scenario import RunConfig
 
 __all__ = ["VectorInput", "publish_vector", "declare_run_config", "ClockWatchdog",
-           "vector_publisher", "WhenMatched", "declare_extra_subscribers", "spin_until"]
+           "vector_publisher", "WhenMatched", "declare_extra_subscribers", "spin_until",
+           "run_node"]
 
 
 class VectorInput:
@@ -159,3 +162,34 @@ def spin_until(node: Node, stopped: Callable[[], bool],
     while rclpy.ok() and not stopped():
         if pump.spin_once(timeout_s) and after is not None:
             after()
+
+
+def run_node(make: Callable[[], Node], serve: Callable[[Node], None], args=None,
+             bad_input: tuple[type[Exception], ...] = (),
+             on_stop: Callable[[Node], None] | None = None) -> None:
+    """The `main` of a node process: init, build with `make`, `serve`, clean up, exit 0.
+
+    Ctrl-C / SIGINT ends it cleanly; an exception of `bad_input` raised while
+    building (a bad parameter) is printed as one line and exits 2; `on_stop`
+    runs before the node is destroyed (printed reports: after a SIGINT the ROS
+    context may already be shut down, so logging is not safe there).
+    """
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = make()
+        except bad_input as err:
+            print(f"{Path(sys.argv[0]).stem}: {err}", file=sys.stderr, flush=True)
+            sys.exit(2)
+        serve(node)
+    except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C / SIGINT
+        pass
+    finally:
+        if node is not None:
+            if on_stop is not None:
+                on_stop(node)
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    sys.exit(0)

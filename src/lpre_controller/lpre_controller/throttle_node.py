@@ -1,0 +1,110 @@
+"""Throttle node: a p_CC_r profile played on /lpre/setpoint on simulation time.
+
+After the start-up the engine follows a throttle profile (docs/results.md,
+"Throttling"). In process, `reference_schedule.ReferenceSchedule` moves the
+controller's reference itself; in the graph this node is the "operator" of
+DESIGN.md: it reads the newest /clock, moves the setpoint towards the
+profile's demand at most `rate_max_per_s` (`SetpointLimiter`, the same code
+as in process) and publishes [p_CC_r, MR_PI_r, MR_CC_r, MR_GG_r] on
+/lpre/setpoint each time it has moved by `publish_dp` or come to rest. The
+preprocessor solves each one and publishes its reference; the controller
+re-linearises on it.
+
+Parameters: `profile` (flat [t0, p0, t1, p1, ...], default
+`reference_schedule.default_profile()`), `rate_max_per_s` (0.5),
+`publish_dp` (0.01), `mixture_ratios` ([MR_PI_r, MR_CC_r, MR_GG_r],
+[5.25, 6.0, 1.0]), `period_s` (wall-clock period of the check, 0.005 s),
+`subscribers` (how many listeners make it log "ready", 1), `clock_timeout_s`.
+
+Run: python -m lpre_controller.throttle_node [--ros-args -p profile:="[3.0, 1.0, 4.0, 0.7]"]
+"""
+
+from __future__ import annotations
+
+import math
+
+import rclpy
+import rclpy.clock
+from rclpy.node import Node
+
+from lpre_plant import interfaces as itf
+from lpre_plant.input_pump import LatestClock
+from lpre_plant.node_support import ClockWatchdog, publish_vector, run_node, vector_publisher
+
+from .reference_schedule import ScheduleError, SetpointLimiter, ThrottleProfile, default_profile
+
+__all__ = ["ThrottleNode", "profile_from_flat", "main"]
+
+
+def profile_from_flat(values) -> ThrottleProfile:
+    """A profile from [t0, p0, t1, p1, ...] (ScheduleError if malformed)."""
+    vals = [float(v) for v in values]
+    if len(vals) < 2 or len(vals) % 2:
+        raise ScheduleError(f"profile must be pairs t, p_cc: an even number >= 2 of values, "
+                            f"got {len(vals)}")
+    return ThrottleProfile(tuple(zip(vals[0::2], vals[1::2], strict=True)))
+
+
+class ThrottleNode(Node):
+    """Publishes the rate-limited setpoint of a throttle profile on /lpre/setpoint."""
+
+    def __init__(self) -> None:
+        super().__init__("lpre_throttle", start_parameter_services=False)
+        flat = [v for pt in default_profile().points for v in pt]
+        prof = self.declare_parameter("profile", flat).value
+        rate = float(self.declare_parameter("rate_max_per_s", 0.5).value)
+        dp = float(self.declare_parameter("publish_dp", 0.01).value)
+        mrs = [float(v) for v in self.declare_parameter("mixture_ratios", [5.25, 6.0, 1.0]).value]
+        period = float(self.declare_parameter("period_s", 0.005).value)
+        if len(mrs) != 3 or not all(math.isfinite(v) and v > 0.0 for v in mrs):
+            raise ScheduleError(f"mixture_ratios must be 3 positive numbers, got {mrs}")
+        if not (math.isfinite(period) and period > 0.0):
+            raise ScheduleError(f"period_s must be positive, got {period}")
+        self.profile = profile_from_flat(prof)
+        self.limiter = SetpointLimiter(self.profile, rate, dp)
+        self.mixture_ratios = mrs
+        self.t_first = self.profile.points[0][0]
+        self.watchdog = ClockWatchdog(
+            self, float(self.declare_parameter("clock_timeout_s", 1.0).value))
+        self.clock = LatestClock(self)
+        self.pub = vector_publisher(self, itf.TOPIC_SETPOINT)
+        # the preprocessor (and a recorder) must hear the first setpoint: the
+        # launcher starts the plant once this node has logged "ready"
+        self.subscribers = int(self.declare_parameter("subscribers", 1).value)
+        self.ready = False
+        self.published = 0
+        self.create_timer(period, self.on_check, clock=rclpy.clock.Clock())
+        self.get_logger().info(f"profile {list(self.profile.points)}, rate {rate} /s, "
+                               f"publish every {dp} of p_CC_r")
+
+    def on_check(self) -> None:
+        if not self.ready and self.pub.get_subscription_count() >= self.subscribers:
+            self.ready = True
+            self.get_logger().info(f"ready: {self.subscribers} subscriber(s) on "
+                                   f"{itf.TOPIC_SETPOINT}")
+        t = self.clock.now_s()
+        if t is None or t < self.t_first:
+            return
+        p = self.limiter.update(t)
+        if self.limiter.due():
+            publish_vector(self.pub, t, [p, *self.mixture_ratios], itf.TOPIC_SETPOINT)
+            self.published += 1
+
+    def destroy_node(self) -> None:
+        self.clock.destroy()
+        super().destroy_node()
+
+
+def _serve(node: ThrottleNode) -> None:
+    while rclpy.ok() and not node.watchdog.stalled():
+        rclpy.spin_once(node, timeout_sec=0.1)
+    node.get_logger().info(f"{node.published} setpoints published; the plant has left the "
+                           "graph, stopping")
+
+
+def main(args=None) -> None:
+    run_node(ThrottleNode, _serve, args, bad_input=(ScheduleError,))
+
+
+if __name__ == "__main__":
+    main()
