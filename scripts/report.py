@@ -61,7 +61,9 @@ class RunArrays:
     """What the KPIs need from a recording, on each topic's own time base [s].
 
     x (N, 12) and u (M, 5) non-dimensional; setpoint (p_CC_r, MR_PI_r,
-    MR_CC_r, MR_GG_r); reference (17,) x_r and u_r when the recording has it.
+    MR_CC_r, MR_GG_r); reference (17,) x_r and u_r when the recording has it
+    (its last message); p_cc_r_history: (stamps, p_CC_r) of every reference
+    message, for the plot of a run whose reference moves (throttling).
     """
 
     t_x_s: np.ndarray
@@ -71,6 +73,7 @@ class RunArrays:
     setpoint: np.ndarray
     reference: np.ndarray | None = None
     source: Mapping[str, Any] = field(default_factory=dict)
+    p_cc_r_history: tuple[np.ndarray, np.ndarray] | None = None
 
 
 @dataclass(frozen=True)
@@ -173,7 +176,7 @@ def write_outputs(out: pathlib.Path, kpis: Kpis, t, x, u, scaling: Scaling,
     json_path = out / "kpis.json"
     json_path.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     figs = {
-        "p_cc": _plot_p_cc(kpis, t, x),
+        "p_cc": _plot_p_cc(kpis, t, x, run.p_cc_r_history),
         "mixture_ratios": _plot_mixture_ratios(kpis, t, x, scaling, limits),
         "speeds": _plot_speeds(kpis, t, x, limits, run.reference),
         "sections": _plot_sections(kpis, t, u, limits, run.reference),
@@ -213,12 +216,18 @@ def _finish_stack(fig, axes, kpis: Kpis, ylabels: Sequence[str]):
     return fig
 
 
-def _plot_p_cc(kpis: Kpis, t, x):
+def _plot_p_cc(kpis: Kpis, t, x, history=None):
     p_ref = kpis.setpoint["p_CC_r"]
     band = kpis.window.settling_band_pct / 100.0 * p_ref
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.plot(t, x[:, _I_PCC], label="p_CC")
-    ax.axhline(p_ref, color="k", lw=0.8, label="p_CC_r")
+    if history is not None and len(history[0]) > 1:  # a moving reference: draw it
+        t_ref = np.append(np.maximum(history[0], t[0]), t[-1])
+        p_hist = np.append(history[1], history[1][-1])
+        ax.step(t_ref, p_hist, where="post", color="k", lw=0.8,
+                label=f"p_CC_r ({len(history[0])} references; KPIs on the last)")
+    else:
+        ax.axhline(p_ref, color="k", lw=0.8, label="p_CC_r")
     ax.axhspan(p_ref - band, p_ref + band, color="g", alpha=0.15,
                label=f"+-{kpis.window.settling_band_pct:g} % band")
     if kpis.settling_time_s is not None:
@@ -335,9 +344,11 @@ def arrays_from_series(series: Mapping[str, Any], scaling: Scaling,
         raise KpiError(f"the recording has no valve sections ({TOPIC_SECTIONS_CMD}) or "
                        f"angles ({TOPIC_ANGLES}) for u_source={u_source!r}")
     reference = None
+    history = None
     if TOPIC_REFERENCE in series:
-        _, ref = _columns(series[TOPIC_REFERENCE], REFERENCE_NAMES, TOPIC_REFERENCE)
+        t_ref, ref = _columns(series[TOPIC_REFERENCE], REFERENCE_NAMES, TOPIC_REFERENCE)
         reference = ref[-1]
+        history = (np.asarray(t_ref), ref[:, _I_PCC].copy())
         setpoint, sp_topic = setpoint_from_reference(reference, scaling), TOPIC_REFERENCE
     elif TOPIC_SETPOINT in series:
         _, sp = _columns(series[TOPIC_SETPOINT], SETPOINT_NAMES, TOPIC_SETPOINT)
@@ -345,7 +356,8 @@ def arrays_from_series(series: Mapping[str, Any], scaling: Scaling,
     else:
         raise KpiError(f"the recording has neither {TOPIC_REFERENCE} nor {TOPIC_SETPOINT}")
     return RunArrays(t_x_s=t_x, x=x, t_u_s=t_u, u=u, setpoint=setpoint, reference=reference,
-                     source={"u_topic": u_topic, "setpoint_topic": sp_topic})
+                     source={"u_topic": u_topic, "setpoint_topic": sp_topic},
+                     p_cc_r_history=history)
 
 
 def load_run(path: pathlib.Path, scaling: Scaling, u_source: str = "auto",
