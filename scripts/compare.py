@@ -14,8 +14,9 @@ Writes DIR/table.md (ours, and ours next to the paper's Table 1), DIR/table.csv
 (one row per point, controller and indicator, with the paper's value where it
 has one), DIR/kpis.json and the figures DIR/p_cc_tracking.png,
 DIR/mixture_ratios_nominal.png and DIR/speeds_maximum.png, and prints the
-table and the issue's targets as measured. --record C:POINT ... re-runs cases
-in the full ROS graph (scripts/sil.py) into DIR/record/ and prints how far the
+table and the issue's targets as measured. --record C:POINT ... (or --record
+all) re-runs cases in the full ROS graph (scripts/sil.py) into DIR/record/,
+each recorded to MCAP and scored by scripts/report.py, and prints how far the
 recorded KPIs are from the in-process ones.
 """
 
@@ -105,8 +106,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--serial", action="store_true", help="run the cases in this process")
     ap.add_argument("--record", nargs="*", default=(), metavar="C:POINT",
                     help="also run these cases in the full ROS graph (scripts/sil.py), "
-                         "e.g. mpc:nominal ol:maximum")
+                         "e.g. mpc:nominal ol:maximum; 'all': every case of the table")
     args = ap.parse_args(argv)
+    if "all" in args.record:
+        args.record = [f"{c}:{p}" for p in POINTS for c in args.controllers]
     for item in args.record:
         c, _, p = item.partition(":")
         if c not in CONTROLLERS or p not in POINTS:
