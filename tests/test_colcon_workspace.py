@@ -68,6 +68,7 @@ def test_console_scripts_are_declared():
         "lpre-info": "lpre_plant.version_cli:main",
         "preproc_node": "lpre_preproc.preproc_node:main",
         "controller_node": "lpre_controller.controller_node:main",
+        "throttle_node": "lpre_controller.throttle_node:main",
     }.items() <= scripts.items()
 
 
