@@ -39,6 +39,7 @@ import numpy as np  # noqa: E402
 from lpre_controller.campaign import (  # noqa: E402
     HOLD_FROM_S,
     NOMINAL_SETPOINT,
+    START_MODES,
     RunResult,
     campaign_specs,
     jsonable,
@@ -72,6 +73,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--setpoint", type=float, nargs=4, default=NOMINAL_SETPOINT,
                     metavar=("P_CC", "MR_PI", "MR_CC", "MR_GG"))
     ap.add_argument("--t-end", type=float, default=3.0, help="end of each run [s]")
+    ap.add_argument("--start", choices=START_MODES, default="reference",
+                    help="start sequence towards the setpoint's u_r (default) or u = 1")
     ap.add_argument("--worst", type=int, default=5, help="worst runs listed")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
@@ -266,7 +269,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
     specs = campaign_specs(args.n, args.controller, args.seed0, tuple(args.setpoint),
-                           t_end_s=args.t_end)
+                           t_end_s=args.t_end, start=args.start)
     kind = "serial" if args.serial else ("dask" if args.scheduler else "process")
     try:
         executor = make_executor(kind, workers=args.workers, address=args.scheduler,
@@ -298,6 +301,7 @@ def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
         "seed0": args.seed0,
         "t_start_s": specs[0].t_start_s,
         "t_end_s": args.t_end,
+        "start": args.start,
         "executor": executor.name,
         "scheduler": args.scheduler,
         "local_cluster": args.local_cluster,

@@ -39,6 +39,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from lpre_controller.campaign import (  # noqa: E402
     HOLD_FROM_S,
+    START_MODES,
     RunResult,
     RunSpec,
     jsonable,
@@ -104,6 +105,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--workers", type=int, default=None,
                     help="local worker processes (default: all cores)")
     ap.add_argument("--serial", action="store_true", help="run the cases in this process")
+    ap.add_argument("--start", choices=START_MODES, default="reference",
+                    help="start sequence towards each point's u_r (default, as the paper's "
+                         "open loop) or u = 1 at every point")
     ap.add_argument("--record", nargs="*", default=(), metavar="C:POINT",
                     help="also run these cases in the full ROS graph (scripts/sil.py), "
                          "e.g. mpc:nominal ol:maximum; 'all': every case of the table")
@@ -324,14 +328,15 @@ def plot_speeds(results, path: Path) -> Path:
 
 
 def record_cases(cases: Sequence[str], seed: int, out: Path,
-                 results: Mapping[tuple[str, str], RunResult]) -> list[str]:
+                 results: Mapping[tuple[str, str], RunResult],
+                 start: str = "reference") -> list[str]:
     """Run each C:POINT through scripts/sil.py; lines comparing its KPIs with ours."""
     lines = []
     for item in cases:
         c, _, p = item.partition(":")
         run_dir = out / "record" / f"{c}_{p}"
         cmd = [sys.executable, str(ROOT / "scripts" / "sil.py"), "--controller", c,
-               "--point", p, "--seed", str(seed), "--out", str(run_dir)]
+               "--point", p, "--seed", str(seed), "--start", start, "--out", str(run_dir)]
         print("running " + " ".join(cmd[1:]), flush=True)
         proc = subprocess.run(cmd, cwd=ROOT, check=False)
         kpis_path = run_dir / "kpis.json"
@@ -363,7 +368,8 @@ def record_cases(cases: Sequence[str], seed: int, out: Path,
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
-    specs = [RunSpec(controller=c, setpoint=sp, seed=args.seed, keep_trace=True)
+    specs = [RunSpec(controller=c, setpoint=sp, seed=args.seed, keep_trace=True,
+                     start=args.start)
              for p, sp in POINTS.items() for c in args.controllers]
     keys = [(p, c) for p in POINTS for c in args.controllers]
     try:
@@ -408,7 +414,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if s.get("failed") or s.get("fallbacks"):
             print(f"note: {name}: {s['failed']} failed and {s['fallbacks']} fallback steps")
     if args.record:
-        for line in record_cases(args.record, args.seed, out, results):
+        for line in record_cases(args.record, args.seed, out, results, args.start):
             print(line)
     print("wrote " + ", ".join(str(p) for p in (out / "table.md", out / "table.csv",
                                                 out / "kpis.json", *figs)))

@@ -469,8 +469,8 @@ def make_executor(kind: str | ExecutorKind, workers: int | None = None,
 
 def campaign_specs(n: int, controller: str, seed0: int = 0,
                    setpoint: Sequence[float] = NOMINAL_SETPOINT, t_start_s: float = 1.5,
-                   t_end_s: float = 3.0) -> list[RunSpec]:
-    """n runs of one controller on seeds seed0 .. seed0 + n - 1."""
+                   t_end_s: float = 3.0, start: str = "reference") -> list[RunSpec]:
+    """n runs of one controller on seeds seed0 .. seed0 + n - 1 (start: RunSpec.start)."""
     if n < 1:
         raise ControllerError(f"a campaign needs at least one run, got n = {n}")
     if seed0 < 0:
@@ -478,7 +478,7 @@ def campaign_specs(n: int, controller: str, seed0: int = 0,
                               f"got {seed0}")
     sp = tuple(float(v) for v in setpoint)
     return [RunSpec(controller=controller, setpoint=sp, seed=seed0 + i,  # type: ignore[arg-type]
-                    t_start_s=t_start_s, t_end_s=t_end_s) for i in range(n)]
+                    t_start_s=t_start_s, t_end_s=t_end_s, start=start) for i in range(n)]
 
 
 def run_campaign(specs: Sequence[RunSpec], executor: RunExecutor,
