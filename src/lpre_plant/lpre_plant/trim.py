@@ -11,16 +11,15 @@ in parameters.py; tests/test_plant_trim.py checks the kept value.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 from scipy.optimize import brentq
 
 from .errors import ModelError
 from .open_loop import run_open_loop
-from .parameters import build_engine, nominal_plant_extras
-from .plant import Plant
+from .parameters import nominal_plant_extras
+from .plant import build_plant
 from .scaling import STATE_NAMES
+from .start_sequence import Dispersion
 
 __all__ = ["settled_nominal_state", "solve_turbine_trim", "SETTLE_S"]
 
@@ -30,13 +29,18 @@ _P_CC = STATE_NAMES.index("p_CC")
 
 def settled_nominal_state(trim: float | None = None, settle_s: float = SETTLE_S) -> np.ndarray:
     """Measured state (12,) after settle_s of the nominal start and command; trim None:
-    the kept `PlantExtras.turbine_efficiency_trim`."""
-    extras = nominal_plant_extras()
-    if trim is not None:
-        if not (np.isfinite(trim) and 0.5 < trim < 1.5):
-            raise ModelError(f"turbine efficiency trim must be in (0.5, 1.5), got {trim!r}")
-        extras = replace(extras, turbine_efficiency_trim=float(trim))
-    plant = Plant(engine=build_engine(extras=extras))
+    the kept `PlantExtras.turbine_efficiency_trim`.
+
+    Another trim is applied through the run parameter `turbine_efficiency_scale`
+    (trim / kept: the turbines see the same product), so the compiled plant of
+    the kept engine serves every iterate of the solve; a trim in the engine
+    itself would compile and cache a plant per value.
+    """
+    kept = nominal_plant_extras().turbine_efficiency_trim
+    if trim is not None and not (np.isfinite(trim) and 0.5 < trim < 1.5):
+        raise ModelError(f"turbine efficiency trim must be in (0.5, 1.5), got {trim!r}")
+    scale = 1.0 if trim is None else float(trim) / kept
+    plant = build_plant(dispersion=Dispersion(turbine_efficiency_scale=scale))
     return run_open_loop(plant, settle_s).x[-1]
 
 
