@@ -241,10 +241,10 @@ class SetpointLimiter:
 
     def reset(self, t_s: float, p_cc: float | None = None) -> float:
         """Start at t_s with the setpoint at p_cc (default: the demand at t_s)."""
-        self.p = self.profile.demand(t_s) if p_cc is None else float(p_cc)
+        self.demand = self.profile.demand(t_s)
+        self.p = self.demand if p_cc is None else float(p_cc)
         self.t = float(t_s)
         self._p_due, self._demand_before = float("nan"), float("nan")
-        self.demand = self.profile.demand(t_s)
         return self.p
 
     def update(self, t_s: float) -> float:
@@ -295,9 +295,15 @@ class ReferenceSchedule:
             raise ScheduleError(f"the profile asks for p_CC_r in [{plo:g}, {phi:g}], the grid "
                                 f"covers [{lo:g}, {hi:g}]")
         self.grid, self.profile = grid, profile
-        self.rate_max_per_s = self.limiter.rate_max_per_s
-        self.relinearise_dp = self.limiter.relinearise_dp
         self._node = -1
+
+    @property
+    def rate_max_per_s(self) -> float:
+        return self.limiter.rate_max_per_s
+
+    @property
+    def relinearise_dp(self) -> float:
+        return self.limiter.relinearise_dp
 
     @property
     def setpoint(self) -> float:

@@ -29,7 +29,13 @@ from rclpy.node import Node
 
 from lpre_plant import interfaces as itf
 from lpre_plant.input_pump import LatestClock
-from lpre_plant.node_support import ClockWatchdog, publish_vector, run_node, vector_publisher
+from lpre_plant.node_support import (
+    ClockWatchdog,
+    publish_vector,
+    run_node,
+    spin_until,
+    vector_publisher,
+)
 
 from .reference_schedule import ScheduleError, SetpointLimiter, ThrottleProfile, default_profile
 
@@ -96,8 +102,7 @@ class ThrottleNode(Node):
 
 
 def _serve(node: ThrottleNode) -> None:
-    while rclpy.ok() and not node.watchdog.stalled():
-        rclpy.spin_once(node, timeout_sec=0.1)
+    spin_until(node, node.watchdog.stalled)
     node.get_logger().info(f"{node.published} setpoints published; the plant has left the "
                            "graph, stopping")
 
