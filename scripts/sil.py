@@ -177,24 +177,23 @@ def main(argv=None) -> int:
             graph.start("conversion", ["-m", "lpre_plant.conversion_node"],
                         {"extra_subscribers": run["extra_subscribers"]}, SIL_PARAMS)
             graph.start("actuator", ["-m", "lpre_plant.actuator_node"], run, SIL_PARAMS)
+            # The plant starts the run once the nodes hear each other, which
+            # says nothing of the recorder and the preprocessor: on a loaded
+            # machine their discovery can take seconds, and the run (1 to 2 s)
+            # would end before the latched reference is recorded. The throttle
+            # node's first setpoints must be heard by the preprocessor (and
+            # recorder) too.
+            waits = []
             if not args.no_record:
-                # The plant starts the run once the nodes hear each other, which
-                # says nothing of the recorder and the preprocessor: on a loaded
-                # machine their discovery can take seconds, and the run (1 to 2 s)
-                # would end before the latched reference is recorded.
-                try:
-                    graph.wait_for_log("recorder",
-                                       f'"event": "first", "topic": "{TOPIC_REFERENCE}"',
-                                       args.timeout)
-                except RuntimeError as err:
-                    print(f"sil: {err}; stopping the graph", file=sys.stderr, flush=True)
-                    return 1
+                waits.append(("recorder", f'"event": "first", "topic": "{TOPIC_REFERENCE}"'))
             if args.throttle:
-                try:  # the preprocessor (and recorder) must hear every setpoint
-                    graph.wait_for_log("throttle", "ready:", args.timeout)
-                except RuntimeError as err:
-                    print(f"sil: {err}; stopping the graph", file=sys.stderr, flush=True)
-                    return 1
+                waits.append(("throttle", "ready:"))
+            try:
+                for name, text in waits:
+                    graph.wait_for_log(name, text, args.timeout)
+            except RuntimeError as err:
+                print(f"sil: {err}; stopping the graph", file=sys.stderr, flush=True)
+                return 1
             graph.start("plant", ["-m", "lpre_plant.plant_node"],
                         {**run, "ready_state_subscribers": 1 if args.no_record else 2},
                         SIL_PARAMS)

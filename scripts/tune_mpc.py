@@ -35,6 +35,7 @@ from lpre_controller.closed_loop import run_closed_loop
 from lpre_controller.errors import ControllerError, SolverError
 from lpre_controller.registry import build_controller, load_tuning, tuning_file
 from lpre_plant.kpis import compute_kpis
+from lpre_plant.scaling import STATE_NAMES
 from lpre_plant.scenario import RunConfig
 from lpre_preproc.equilibrium import build_preprocessor
 
@@ -48,7 +49,7 @@ FLOW_IDX = [6, 7, 8, 9, 10, 11]
 TARGET_S = 1.9
 DEFAULT_K_I = 300.0  # lpre_controller.settings: K_I when the file leaves it out [1/s]
 N_Z_PAPER = 5  # the paper's x_z
-P_CC = 2  # index of p_CC in the state
+P_CC = STATE_NAMES.index("p_CC")
 
 
 def settings_for(base: dict, z) -> dict:
