@@ -18,8 +18,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from lpre_plant.bag import recover
 from lpre_plant.errors import RecordingError
+from lpre_plant.recording.bag import recover
 
 
 def main(argv: Sequence[str] | None = None) -> int:

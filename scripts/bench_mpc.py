@@ -34,9 +34,9 @@ for _pkg in ("lpre_plant", "lpre_controller", "lpre_preproc"):
     if _path not in sys.path:
         sys.path.insert(0, _path)
 
-from lpre_controller.mpc import build_mpc  # noqa: E402
+from lpre_controller.mpc.robust_mpc import build_mpc  # noqa: E402
 from lpre_controller.settings import MPCSettings, SolverPath  # noqa: E402
-from lpre_plant.nlss import build_fs  # noqa: E402
+from lpre_plant.model.nlss import build_fs  # noqa: E402
 
 DT_S = 0.01
 T0_S, T1_S = 1.5, 3.0

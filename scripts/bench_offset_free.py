@@ -17,10 +17,10 @@ import argparse
 
 import numpy as np
 
-from lpre_controller.campaign import reference_for, single_thread_numerics
-from lpre_controller.closed_loop import run_closed_loop
+from lpre_controller.bench.campaign import reference_for, single_thread_numerics
+from lpre_controller.bench.closed_loop import run_closed_loop
 from lpre_controller.registry import build_controller, load_tuning
-from lpre_plant.scenario import RunConfig
+from lpre_plant.model.run_config import RunConfig
 
 POINTS = {"nominal": (1.0, 5.25, 6.0, 1.0), "minimum": (0.7, 5.25, 6.0, 1.0),
           "maximum": (1.2, 5.25, 6.0, 1.0)}

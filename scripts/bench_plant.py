@@ -14,8 +14,8 @@ import time
 
 import numpy as np
 
-from lpre_plant.open_loop import PLANT_TICK_S, run_open_loop
-from lpre_plant.plant import _TO_FC, Plant, build_plant
+from lpre_plant.model.open_loop_run import PLANT_TICK_S, run_open_loop
+from lpre_plant.model.plant import _TO_FC, Plant, build_plant
 
 T_END = 3.0
 

@@ -91,7 +91,7 @@ def one_graph_run(controller: str, out: Path) -> dict[str, float]:
 
 
 def in_process(controller: str) -> tuple[float, float]:
-    from lpre_controller.closed_loop import run_closed_loop
+    from lpre_controller.bench.closed_loop import run_closed_loop
     from lpre_controller.registry import build_controller
     from lpre_preproc.equilibrium import build_preprocessor
 

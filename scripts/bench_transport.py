@@ -4,7 +4,7 @@
 A publisher process sends N /lpre/state-sized Float64MultiArray messages at
 about 1 kHz (the plant's tick) to a subscriber process, once served by
 `SingleThreadedExecutor.spin_once` (one callback per wake, the executor's
-wait set rebuilt each time) and once by `lpre_plant.input_pump.InputPump`
+wait set rebuilt each time) and once by `lpre_plant.graph.input_pump.InputPump`
 (bare wait set, every queued message taken per wake). The subscriber reports
 its process CPU time per message; the ratio of the two, measured in the same
 run, is what the graph nodes gained. Each pair runs on a reserved ROS domain.
@@ -59,7 +59,7 @@ def subscriber(mode: str, n: int) -> None:
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Float64MultiArray
 
-    from lpre_plant.input_pump import InputPump
+    from lpre_plant.graph.input_pump import InputPump
 
     rclpy.init()
     node = rclpy.create_node("bench_transport_sub")
@@ -127,7 +127,7 @@ def main() -> None:
     print(f"| subscriber at 1 kHz, {args.n} messages, median of {args.repeat} | CPU per message |")
     print("|---|---|")
     print(f"| rclpy SingleThreadedExecutor.spin_once | {ex:.0f} us |")
-    print(f"| lpre_plant.input_pump.InputPump | {pu:.0f} us |")
+    print(f"| lpre_plant.graph.input_pump.InputPump | {pu:.0f} us |")
     print(f"| executor / pump | {ex / pu:.1f} |")
 
 

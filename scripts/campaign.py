@@ -4,10 +4,10 @@
     scripts/campaign.py -n 100 --controller mpc --out runs/campaign_mpc
     scripts/campaign.py -n 100 --controller mpc --out DIR --scheduler tcp://10.0.0.5:8786
 
-Run i uses seed seed0 + i: `lpre_plant.start_sequence.draw_dispersion(seed)`
+Run i uses seed seed0 + i: `lpre_plant.model.start_sequence.draw_dispersion(seed)`
 perturbs the sequence timing, the starter and plant parameters, so each run
 starts the continuous phase from its own state on its own plant. Every run is
-an in-process closed loop (`lpre_controller.campaign.run_one`), several at
+an in-process closed loop (`lpre_controller.bench.campaign.run_one`), several at
 once: a local process pool by default (--workers, default all cores), or the
 Dask cluster whose scheduler is --scheduler. Writes DIR/summary.json (with
 `constraint_hold_rate`, the share of runs holding every constraint from
@@ -36,7 +36,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from lpre_controller.campaign import (  # noqa: E402
+from lpre_controller.bench.campaign import (  # noqa: E402
     HOLD_FROM_S,
     NOMINAL_SETPOINT,
     START_MODES,
@@ -49,7 +49,7 @@ from lpre_controller.campaign import (  # noqa: E402
     summarise,
 )
 from lpre_controller.errors import ControllerError  # noqa: E402
-from lpre_plant.limits import nominal_limits  # noqa: E402
+from lpre_plant.model.limits import nominal_limits  # noqa: E402
 
 CONTROLLERS = ("mpc", "pid", "lqr", "ol")
 

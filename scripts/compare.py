@@ -4,7 +4,7 @@
 Open loop against MPC at the nominal (p_CC_r = 1), minimum (0.7) and maximum
 (1.2) points with MR_PI_r = 5.25, MR_CC_r = 6, MR_GG_r = 1, plus PID and LQR
 columns, each an in-process closed loop of the continuous phase 1.5 s to 3 s
-(`lpre_controller.campaign.run_one`, scored like scripts/report.py scores a
+(`lpre_controller.bench.campaign.run_one`, scored like scripts/report.py scores a
 recording). The open loop holds the preprocessor's u_r: the engine's nominal
 command u = 1 at the nominal point, the preprocessor's command elsewhere
 (seed paper Sec. 4.1). A controller that cannot be built is reported as
@@ -37,7 +37,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from lpre_controller.campaign import (  # noqa: E402
+from lpre_controller.bench.campaign import (  # noqa: E402
     HOLD_FROM_S,
     START_MODES,
     RunResult,
@@ -48,9 +48,9 @@ from lpre_controller.campaign import (  # noqa: E402
     source_revision,
 )
 from lpre_controller.errors import ControllerError  # noqa: E402
-from lpre_plant.limits import nominal_limits  # noqa: E402
-from lpre_plant.nlss import engine_scaling  # noqa: E402
-from lpre_plant.parameters import build_engine  # noqa: E402
+from lpre_plant.model.limits import nominal_limits  # noqa: E402
+from lpre_plant.model.nlss import engine_scaling  # noqa: E402
+from lpre_plant.model.parameters import build_engine  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 POINTS: Mapping[str, tuple[float, float, float, float]] = {

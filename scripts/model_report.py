@@ -16,17 +16,17 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from lpre_plant.limits import nominal_limits  # noqa: E402
-from lpre_plant.mismatch import (  # noqa: E402
+from lpre_plant.model.limits import nominal_limits  # noqa: E402
+from lpre_plant.model.mismatch import (  # noqa: E402
     equilibrium_for_sections,
     gap,
     plant_equilibrium,
     simulate_nlss,
 )
-from lpre_plant.nlss import build_fc, build_fs  # noqa: E402
-from lpre_plant.open_loop import PLANT_TICK_S, run_open_loop  # noqa: E402
-from lpre_plant.plant import build_plant  # noqa: E402
-from lpre_plant.scaling import mixture_ratios  # noqa: E402
+from lpre_plant.model.nlss import build_fc, build_fs  # noqa: E402
+from lpre_plant.model.open_loop_run import PLANT_TICK_S, run_open_loop  # noqa: E402
+from lpre_plant.model.plant import build_plant  # noqa: E402
+from lpre_plant.model.scaling import mixture_ratios  # noqa: E402
 
 CONTROL_DT = 0.01
 

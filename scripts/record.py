@@ -5,7 +5,7 @@
                       [--chunk-size BYTES] [--flush-period-s S] [--overwrite]
                       [--params-file rec.yaml] [--domain N] [--ros-args ...]
 
-A thin wrapper of `lpre_plant.recorder` (parameters ``output``, ``topics``,
+A thin wrapper of `lpre_plant.recording.recorder_node` (parameters ``output``, ``topics``,
 ``chunk_size``, ``flush_period_s``, ``history_depth``, ``overwrite``): the
 options here override the parameters file, and anything from ``--ros-args``
 on goes to rclpy unchanged. Discovery stays on this host unless
@@ -83,7 +83,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ]
     overrides, ros_args = ros_invocation(pairs, args.params_file, ros_args)
 
-    from lpre_plant import recorder  # after the environment is set: rclpy reads it
+    from lpre_plant.recording import (
+        recorder_node as recorder,  # after the environment is set: rclpy reads it
+    )
 
     return recorder.run(overrides, ros_args)
 

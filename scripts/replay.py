@@ -7,7 +7,7 @@
                       [--start-delay-s S] [--linger-s S] [--history-depth N]
                       [--params-file play.yaml] [--domain N] [--ros-args ...]
 
-A thin wrapper of `lpre_plant.player` (parameters ``input``, ``topics``,
+A thin wrapper of `lpre_plant.recording.player_node` (parameters ``input``, ``topics``,
 ``clock``, ``rate``, ``loop``, ``wait_for_subscribers``, ...): the options
 here override the parameters file, anything from ``--ros-args`` on goes to
 rclpy. ``--clock`` publishes /clock from the log times (simulation time)
@@ -65,7 +65,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ]
     overrides, ros_args = ros_invocation(pairs, args.params_file, ros_args)
 
-    from lpre_plant import player  # after the environment is set: rclpy reads it
+    from lpre_plant.recording import (
+        player_node as player,  # after the environment is set: rclpy reads it
+    )
 
     return player.run(overrides, ros_args)
 

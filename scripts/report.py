@@ -5,12 +5,12 @@ Reads /lpre/state (x), /lpre/valve_sections_cmd or else /lpre/valve_angles
 (u; angles are turned into sections) and /lpre/reference (its last message
 gives p_CC_r = x_r[2] and the reference mixture ratios of the x_r flows; a
 recording without it falls back to /lpre/setpoint), computes the KPIs of
-lpre_plant.kpis (the sectional velocity limits included unless --no-rates),
+lpre_plant.evaluation.kpis (the sectional velocity limits included unless --no-rates),
 writes DIR/kpis.json and four PNG plots (p_cc, mixture_ratios,
 speeds, sections) and prints the KPI table. Exit status 0, or 2 for a missing
 file, a missing topic or unusable data.
 
-The MCAP reading is a thin adapter (`load_run`) around `lpre_plant.bag`
+The MCAP reading is a thin adapter (`load_run`) around `lpre_plant.recording.bag`
 (--allow-truncated reads a recording whose writer was killed);
 `arrays_from_series` and `report_from_arrays` do the work on plain arrays so
 the tests need no recording. States are non-dimensional by the nominal
@@ -35,7 +35,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from lpre_plant.errors import KpiError  # noqa: E402
-from lpre_plant.interfaces import (  # noqa: E402
+from lpre_plant.evaluation.kpis import Kpis, KpiWindow, compute_kpis  # noqa: E402
+from lpre_plant.graph.contract import (  # noqa: E402
     ANGLE_NAMES,
     REFERENCE_NAMES,
     SECTION_NAMES,
@@ -47,10 +48,9 @@ from lpre_plant.interfaces import (  # noqa: E402
     TOPIC_SETPOINT,
     TOPIC_STATE,
 )
-from lpre_plant.kpis import Kpis, KpiWindow, compute_kpis  # noqa: E402
-from lpre_plant.limits import OperationalLimits, nominal_limits  # noqa: E402
-from lpre_plant.scaling import Scaling  # noqa: E402
-from lpre_plant.valves import sections_from_angles  # noqa: E402
+from lpre_plant.model.limits import OperationalLimits, nominal_limits  # noqa: E402
+from lpre_plant.model.scaling import Scaling  # noqa: E402
+from lpre_plant.model.valves import sections_from_angles  # noqa: E402
 
 PLOT_NAMES = ("p_cc", "mixture_ratios", "speeds", "sections")
 _I_PCC = 2
@@ -323,7 +323,7 @@ def _columns(series, names: Sequence[str], topic: str) -> tuple[np.ndarray, np.n
 
 def arrays_from_series(series: Mapping[str, Any], scaling: Scaling,
                        u_source: str = "auto") -> RunArrays:
-    """RunArrays from `lpre_plant.bag.read_vectors` output (topic -> series).
+    """RunArrays from `lpre_plant.recording.bag.read_vectors` output (topic -> series).
 
     u_source: "cmd" (/lpre/valve_sections_cmd), "angles" (/lpre/valve_angles,
     converted to sections) or "auto" (cmd when recorded, else angles).
@@ -362,12 +362,12 @@ def arrays_from_series(series: Mapping[str, Any], scaling: Scaling,
 
 def load_run(path: pathlib.Path, scaling: Scaling, u_source: str = "auto",
              allow_truncated: bool = False) -> RunArrays:
-    """Read the topics the KPIs need from an MCAP recording (lpre_plant.bag).
+    """Read the topics the KPIs need from an MCAP recording (lpre_plant.recording.bag).
 
     All vector topics are read, because read_vectors refuses a requested topic
     that is absent and the u and setpoint topics have fallbacks.
     """
-    from lpre_plant.bag import read_vectors
+    from lpre_plant.recording.bag import read_vectors
 
     series = read_vectors(path, allow_truncated=allow_truncated)
     run = arrays_from_series(series, scaling, u_source)
@@ -395,8 +395,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     out = args.recording.parent if args.out is None else args.out
 
-    from lpre_plant.nlss import engine_scaling
-    from lpre_plant.parameters import build_engine
+    from lpre_plant.model.nlss import engine_scaling
+    from lpre_plant.model.parameters import build_engine
 
     scaling = engine_scaling(build_engine())
     try:

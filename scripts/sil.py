@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 
 from lpre_controller.registry import tuning_file
-from lpre_plant.interfaces import TOPIC_REFERENCE
+from lpre_plant.graph.contract import TOPIC_REFERENCE
 from lpre_preproc.errors import SetpointError
 
 ROOT = Path(__file__).resolve().parent.parent

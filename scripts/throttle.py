@@ -35,14 +35,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from lpre_controller.campaign import (  # noqa: E402
+from lpre_controller.bench.campaign import (  # noqa: E402
     HOLD_FROM_S,
     jsonable,
     scoring_limits,
     source_revision,
 )
-from lpre_controller.errors import ControllerError  # noqa: E402
-from lpre_controller.reference_schedule import (  # noqa: E402
+from lpre_controller.bench.schedule import (  # noqa: E402
     ReferenceGrid,
     ReferenceSchedule,
     ScheduledRun,
@@ -50,11 +49,12 @@ from lpre_controller.reference_schedule import (  # noqa: E402
     default_profile,
     run_scheduled,
 )
+from lpre_controller.errors import ControllerError  # noqa: E402
 from lpre_controller.registry import build_controller  # noqa: E402
-from lpre_plant.limits import evaluate_limits  # noqa: E402
-from lpre_plant.nlss import engine_scaling  # noqa: E402
-from lpre_plant.parameters import build_engine  # noqa: E402
-from lpre_plant.scenario import RunConfig  # noqa: E402
+from lpre_plant.model.limits import evaluate_limits  # noqa: E402
+from lpre_plant.model.nlss import engine_scaling  # noqa: E402
+from lpre_plant.model.parameters import build_engine  # noqa: E402
+from lpre_plant.model.run_config import RunConfig  # noqa: E402
 
 LABEL = {"ol": "OL (scheduled u_r)", "mpc": "MPC", "pid": "PID", "lqr": "LQR"}
 COLOR = {"ol": "0.4", "mpc": "tab:blue", "pid": "tab:orange", "lqr": "tab:green"}

@@ -31,12 +31,12 @@ import time
 import numpy as np
 import yaml
 
-from lpre_controller.closed_loop import run_closed_loop
+from lpre_controller.bench.closed_loop import run_closed_loop
 from lpre_controller.errors import ControllerError, SolverError
 from lpre_controller.registry import build_controller, load_tuning, tuning_file
-from lpre_plant.kpis import compute_kpis
-from lpre_plant.scaling import STATE_NAMES
-from lpre_plant.scenario import RunConfig
+from lpre_plant.evaluation.kpis import compute_kpis
+from lpre_plant.model.run_config import RunConfig
+from lpre_plant.model.scaling import STATE_NAMES
 from lpre_preproc.equilibrium import build_preprocessor
 
 POINTS = {"nominal": (1.0, 5.25, 6.0, 1.0), "minimum": (0.7, 5.25, 6.0, 1.0),

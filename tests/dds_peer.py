@@ -26,8 +26,8 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64MultiArray
 
-from lpre_plant import interfaces
 from lpre_plant.errors import MessageError
+from lpre_plant.graph import contract as interfaces
 
 TICK_S = 0.01
 

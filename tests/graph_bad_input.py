@@ -11,8 +11,8 @@ import numpy as np
 import rclpy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from lpre_plant import interfaces as itf
-from lpre_plant.node_support import VectorInput, publish_vector, vector_publisher
+from lpre_plant.graph import contract as itf
+from lpre_plant.graph.node_support import VectorInput, publish_vector, vector_publisher
 
 
 def raw(label: str, data: list[float]) -> Float64MultiArray:

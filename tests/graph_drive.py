@@ -18,9 +18,9 @@ import numpy as np
 import rclpy
 from rosgraph_msgs.msg import Clock
 
-from lpre_plant import interfaces as itf
-from lpre_plant.node_support import VectorInput, publish_vector, vector_publisher
-from lpre_plant.scenario import RunConfig, servo_at_start
+from lpre_plant.graph import contract as itf
+from lpre_plant.graph.node_support import VectorInput, publish_vector, vector_publisher
+from lpre_plant.model.run_config import RunConfig, servo_at_start
 
 CFG = RunConfig()
 
@@ -59,7 +59,7 @@ def drive_conversion(node, out: list) -> None:
     pub = vector_publisher(node, itf.TOPIC_SECTIONS_CMD)
     wait_subscribers(node, pub)
     rng = np.random.default_rng(0)
-    from lpre_plant.valves import section_max
+    from lpre_plant.model.valves import section_max
 
     for k in range(50):
         u = rng.uniform(0.05, 0.95, 5) * section_max()

@@ -15,9 +15,14 @@ import numpy as np
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
-from lpre_plant import interfaces as itf
-from lpre_plant.input_pump import spin_until_quiet
-from lpre_plant.node_support import ClockWatchdog, VectorInput, publish_vector, vector_publisher
+from lpre_plant.graph import contract as itf
+from lpre_plant.graph.input_pump import spin_until_quiet
+from lpre_plant.graph.node_support import (
+    ClockWatchdog,
+    VectorInput,
+    publish_vector,
+    vector_publisher,
+)
 
 TOPICS = (itf.TOPIC_STATE, itf.TOPIC_SECTIONS_CMD, itf.TOPIC_ANGLES, itf.TOPIC_ANGLES_CMD,
           itf.TOPIC_CONTROLLER_STATUS, itf.TOPIC_OUTPUTS)

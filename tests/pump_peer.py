@@ -1,4 +1,4 @@
-"""Test peer of lpre_plant.input_pump: one process, a talker node and a pumped
+"""Test peer of lpre_plant.graph.input_pump: one process, a talker node and a pumped
 listener node; prints one JSON line with what the listener saw.
 
 python tests/pump_peer.py N
@@ -15,8 +15,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
-from lpre_plant import interfaces as itf
-from lpre_plant.input_pump import InputPump, LatestClock
+from lpre_plant.graph import contract as itf
+from lpre_plant.graph.input_pump import InputPump, LatestClock
 
 
 def main() -> None:

@@ -38,10 +38,10 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
-from lpre_plant import interfaces as itf
-from lpre_plant.input_pump import spin_until_quiet
-from lpre_plant.player import wait_acked
-from lpre_plant.recorder import StopSignals
+from lpre_plant.graph import contract as itf
+from lpre_plant.graph.input_pump import spin_until_quiet
+from lpre_plant.recording.player_node import wait_acked
+from lpre_plant.recording.recorder_node import StopSignals
 
 T0_S = 1.5
 TICK_S = 0.001

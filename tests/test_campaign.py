@@ -14,7 +14,7 @@ import math
 
 import pytest
 
-from lpre_controller.campaign import (
+from lpre_controller.bench.campaign import (
     RunResult,
     RunSpec,
     SerialExecutor,

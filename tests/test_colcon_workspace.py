@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from lpre_plant import interfaces
+from lpre_plant.graph import contract as interfaces
 
 PACKAGES = ("lpre_plant", "lpre_preproc", "lpre_controller")
 COLCON = [sys.executable, "-m", "colcon"]

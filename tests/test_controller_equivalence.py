@@ -17,10 +17,10 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from lpre_controller.mpc import MPCController
+from lpre_controller.mpc.robust_mpc import MPCController
+from lpre_controller.mpc.solution import active_set, constraint_margins
 from lpre_controller.settings import MPCSettings
-from lpre_controller.solution import active_set, constraint_margins
-from lpre_plant.nlss import build_fs
+from lpre_plant.model.nlss import build_fs
 
 SCALES = (0.002, 0.01, 0.05, 0.15)  # relative state perturbations around x_r
 ACTIVE_TOL = 1e-6  # margin below which an inequality counts as active

@@ -9,17 +9,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lpre_controller.common import setpoint_rows
-from lpre_controller.interface import Controller, StatusCode
+from lpre_controller.baselines.base import setpoint_rows
+from lpre_controller.baselines.lqr import build_lqr
+from lpre_controller.baselines.open_loop import build_open_loop
+from lpre_controller.baselines.pid import build_pid
 from lpre_controller.linear import linearise
-from lpre_controller.lqr import build_lqr
-from lpre_controller.mpc import build_mpc
-from lpre_controller.open_loop import build_open_loop
-from lpre_controller.pid import build_pid
+from lpre_controller.mpc.robust_mpc import build_mpc
+from lpre_controller.mpc.solution import objective, terminal_values
+from lpre_controller.protocol import Controller, StatusCode
 from lpre_controller.settings import MPCSettings
-from lpre_controller.solution import objective, terminal_values
-from lpre_plant.limits import nominal_limits
-from lpre_plant.nlss import build_fs
+from lpre_plant.model.limits import nominal_limits
+from lpre_plant.model.nlss import build_fs
 
 DT = 0.01
 BUILDERS = {"mpc": build_mpc, "pid": build_pid, "lqr": build_lqr, "ol": build_open_loop}

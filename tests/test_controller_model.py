@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from lpre_controller.constraints import input_limits, state_rows
 from lpre_controller.linear import linearise, zoh
-from lpre_controller.mpc_problem import build_problem
+from lpre_controller.mpc.constraints import input_limits, state_rows
+from lpre_controller.mpc.problem import build_problem
+from lpre_controller.mpc.terminal import scenario_disturbances
 from lpre_controller.settings import MPCSettings
-from lpre_controller.terminal import scenario_disturbances
-from lpre_plant.limits import nominal_limits
-from lpre_plant.nlss import build_fs
+from lpre_plant.model.limits import nominal_limits
+from lpre_plant.model.nlss import build_fs
 
 DT = 0.01
 

@@ -17,12 +17,12 @@ import math
 import numpy as np
 import pytest
 
-from lpre_controller.common import setpoint_rows
+from lpre_controller.baselines.base import setpoint_rows
 from lpre_controller.errors import ControllerError
-from lpre_controller.mpc import MPCController
-from lpre_controller.offset_free import OffsetFreeEstimator, TargetShift
+from lpre_controller.mpc.offset_free import OffsetFreeEstimator, TargetShift
+from lpre_controller.mpc.robust_mpc import MPCController
 from lpre_controller.settings import MPCSettings
-from lpre_plant.nlss import build_fs
+from lpre_plant.model.nlss import build_fs
 
 # A reference off the nominal point (f_s residual non-zero there), x and u
 # perturbed like the equivalence tests' fallback references.

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from lpre_controller.baselines.open_loop import build_open_loop
 from lpre_controller.errors import ControllerError
-from lpre_controller.mpc import MPCController, build_mpc
-from lpre_controller.open_loop import build_open_loop
+from lpre_controller.mpc.robust_mpc import MPCController, build_mpc
 from lpre_controller.settings import LQRSettings, MPCSettings, OpenLoopSettings, PIDSettings
-from lpre_plant.nlss import build_fs
+from lpre_plant.model.nlss import build_fs
 
 MPC_BAD = [
     ({"dt_s": 0.0}, r"dt_s: expected a finite value in \(0"),

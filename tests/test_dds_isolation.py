@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from dds_peer import TICK_S, expected_values
-from lpre_plant import interfaces
+from lpre_plant.graph import contract as interfaces
 from rosproc import stop
 
 PEER = Path(__file__).with_name("dds_peer.py")

@@ -1,4 +1,4 @@
-"""lpre_plant.input_pump: the pumped subscriptions lose nothing and keep their
+"""lpre_plant.graph.input_pump: the pumped subscriptions lose nothing and keep their
 order, subscriptions created later are picked up, the executor's timers still
 run, and LatestClock gives the newest /clock on demand."""
 

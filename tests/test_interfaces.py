@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from lpre_plant import interfaces
 from lpre_plant.errors import MessageError
-from lpre_plant.interfaces import pack, unpack
+from lpre_plant.graph import contract as interfaces
+from lpre_plant.graph.contract import pack, unpack
 
 
 def test_vector_names_follow_design_order():
@@ -94,7 +94,7 @@ def test_qos_specs_build_rclpy_profiles():
 
 def test_interfaces_imports_no_rclpy():
     code = (
-        "import sys, lpre_plant.interfaces, lpre_plant.version_cli;"
+        "import sys, lpre_plant.graph.contract, lpre_plant.version_cli;"
         "bad = [m for m in ('rclpy', 'casadi') if m in sys.modules];"
         "sys.exit(f'imported {bad}' if bad else 0)"
     )

@@ -1,9 +1,9 @@
-"""KPIs (lpre_plant.kpis) and the array part of scripts/report.py on signals with known answers.
+"""KPIs (lpre_plant.evaluation.kpis) and the array part of scripts/report.py on known signals.
 
 The synthetic runs use a hand-made Scaling whose nominal flows give exactly
 the nominal mixture ratios (MR_CC = 6, MR_GG = 1, MR_PI = 5.25), so a state of
 ones is on the setpoint and each test perturbs one column with a known effect.
-The MCAP side of report.py (lpre_plant.bag) is left to the graph's end-to-end
+The MCAP side of report.py (lpre_plant.recording.bag) is left to the graph's end-to-end
 tests; here its adapter is fed series objects of the read_vectors shape.
 """
 
@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 
 from lpre_plant.errors import KpiError
-from lpre_plant.kpis import STATIC_ERROR_KEYS, KpiWindow, compute_kpis
-from lpre_plant.scaling import Scaling
+from lpre_plant.evaluation.kpis import STATIC_ERROR_KEYS, KpiWindow, compute_kpis
+from lpre_plant.model.scaling import Scaling
 
 I_WH, I_PCC, I_VCH, I_VCO, I_VGH, I_VGO = 0, 2, 7, 8, 9, 10
 NOMINAL = (1.0, 5.25, 6.0, 1.0)  # p_CC_r, MR_PI_r, MR_CC_r, MR_GG_r
@@ -162,8 +162,8 @@ def test_mixture_ratio_with_zero_flow_at_the_end_reports_none(scaling):
 
 
 def test_nominal_equilibrium_of_the_engine_is_on_the_nominal_setpoint():
-    from lpre_plant.nlss import engine_scaling
-    from lpre_plant.parameters import build_engine
+    from lpre_plant.model.nlss import engine_scaling
+    from lpre_plant.model.parameters import build_engine
 
     t, x, u = run()
     k = compute_kpis(t, x, u, engine_scaling(build_engine()), NOMINAL)
@@ -431,8 +431,8 @@ def _series(t, data, names):
 
 
 def _topics(report, with_cmd=True, with_reference=True, angle_names=None):
-    from lpre_plant import interfaces as itf
-    from lpre_plant.valves import nominal_angles
+    from lpre_plant.graph import contract as itf
+    from lpre_plant.model.valves import nominal_angles
 
     t = np.round(np.arange(1.5, 3.0 + 1e-9, 0.01), 12)
     n = len(t)
@@ -452,7 +452,7 @@ def _topics(report, with_cmd=True, with_reference=True, angle_names=None):
 
 def test_series_adapter_prefers_commands_and_the_reference(report, scaling):
     data = dict(_topics(report))
-    from lpre_plant import interfaces as itf
+    from lpre_plant.graph import contract as itf
 
     ref = data[itf.TOPIC_REFERENCE]  # a leading "t" column in names and data is accepted
     data[itf.TOPIC_REFERENCE] = _series(ref.t, np.hstack([ref.t[:, None], ref.data]), ref.names)

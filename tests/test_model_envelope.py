@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from lpre_plant import thermo
-from lpre_plant.limits import evaluate_limits
-from lpre_plant.mismatch import gap, simulate_nlss
-from lpre_plant.nlss import build_fc, build_fs
-from lpre_plant.open_loop import run_open_loop
-from lpre_plant.plant import build_plant
-from lpre_plant.valves import section_max
+from lpre_plant.model import thermo
+from lpre_plant.model.limits import evaluate_limits
+from lpre_plant.model.mismatch import gap, simulate_nlss
+from lpre_plant.model.nlss import build_fc, build_fs
+from lpre_plant.model.open_loop_run import run_open_loop
+from lpre_plant.model.plant import build_plant
+from lpre_plant.model.valves import section_max
 
 FIXED = (2, 7, 8, 9, 10)  # p_CC and the four valve flows follow from the setpoint
 

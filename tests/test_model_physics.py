@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from lpre_plant import components as cmp
-from lpre_plant import thermo
 from lpre_plant.errors import ModelError
-from lpre_plant.mismatch import equilibrium_for_sections
-from lpre_plant.nlss import build_fc, build_fs
-from lpre_plant.parameters import EngineDesign, build_engine
-from lpre_plant.smooth import safe_ratio, signed_square, smooth_sqrt
+from lpre_plant.model import components as cmp
+from lpre_plant.model import thermo
+from lpre_plant.model.mismatch import equilibrium_for_sections
+from lpre_plant.model.nlss import build_fc, build_fs
+from lpre_plant.model.parameters import EngineDesign, build_engine
+from lpre_plant.model.smooth import safe_ratio, signed_square, smooth_sqrt
 
 
 @pytest.fixture(scope="module")

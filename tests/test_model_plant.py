@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lpre_plant.actuator import ServoParameters, ValveServo
 from lpre_plant.errors import ModelError
-from lpre_plant.limits import evaluate_limits, mixture_ratio_rows
-from lpre_plant.open_loop import run_open_loop
-from lpre_plant.plant import _TO_FC, Plant, build_plant
-from lpre_plant.scaling import mixture_ratios
-from lpre_plant.start_sequence import draw_dispersion
-from lpre_plant.valves import (
+from lpre_plant.model.limits import evaluate_limits, mixture_ratio_rows
+from lpre_plant.model.open_loop_run import run_open_loop
+from lpre_plant.model.plant import _TO_FC, Plant, build_plant
+from lpre_plant.model.scaling import mixture_ratios
+from lpre_plant.model.servo import ServoParameters, ValveServo
+from lpre_plant.model.start_sequence import draw_dispersion
+from lpre_plant.model.valves import (
     VALVE_SPECS,
     angle,
     angles_from_sections,
@@ -178,7 +178,7 @@ def test_mixture_ratio_rows_agree_with_quotients(nominal_run):
 
 
 def test_start_sequence_towards_an_operating_point():
-    from lpre_plant.start_sequence import nominal_sequence
+    from lpre_plant.model.start_sequence import nominal_sequence
 
     seq = nominal_sequence()
     assert np.allclose(seq.towards(np.ones(5)).angle_command(1.2), seq.angle_command(1.2),
@@ -196,7 +196,7 @@ def test_start_sequence_towards_an_operating_point():
 
 
 def test_run_config_start_sections_move_the_state_at_start():
-    from lpre_plant.scenario import RunConfig, initial_command_sections, plant_at_start
+    from lpre_plant.model.run_config import RunConfig, initial_command_sections, plant_at_start
 
     u = (0.58, 0.94, 0.58, 0.92, 0.71)
     nominal, _ = plant_at_start(RunConfig())

@@ -1,4 +1,4 @@
-"""The plant's turbine-efficiency trim (lpre_plant.trim): under the nominal
+"""The plant's turbine-efficiency trim (lpre_plant.model.trim): under the nominal
 command the trimmed plant settles at the nominal chamber pressure, and the
 kept value is the one the solver finds."""
 
@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from lpre_plant.errors import ModelError
-from lpre_plant.parameters import nominal_plant_extras
-from lpre_plant.scaling import STATE_NAMES, mixture_ratios
-from lpre_plant.trim import SETTLE_S, settled_nominal_state, solve_turbine_trim
+from lpre_plant.model.parameters import nominal_plant_extras
+from lpre_plant.model.scaling import STATE_NAMES, mixture_ratios
+from lpre_plant.model.trim import SETTLE_S, settled_nominal_state, solve_turbine_trim
 
 P_CC = STATE_NAMES.index("p_CC")
 
@@ -24,7 +24,7 @@ def test_nominal_command_settles_at_nominal_chamber_pressure(settled):
     assert settled[P_CC] == pytest.approx(1.0, abs=2e-4)
     # the trim closes the power balance only: the mixture ratios and speeds stay
     # where the plant's own losses put them, near but not at nominal
-    from lpre_plant.plant import build_plant
+    from lpre_plant.model.plant import build_plant
     mr = np.array(mixture_ratios(settled * build_plant().scaling.x_nominal))
     assert np.allclose(mr, [6.0, 1.0, 5.25], rtol=5e-3)
     assert np.max(np.abs(mr / [6.0, 1.0, 5.25] - 1.0)) > 1e-3

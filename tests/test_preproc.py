@@ -15,11 +15,12 @@ import sys
 import numpy as np
 import pytest
 
-from lpre_plant import interfaces, thermo
-from lpre_plant.limits import evaluate_limits
-from lpre_plant.scaling import mixture_ratios
-from lpre_plant.smooth import safe_ratio
-from lpre_plant.valves import section_max
+from lpre_plant.graph import contract as interfaces
+from lpre_plant.model import thermo
+from lpre_plant.model.limits import evaluate_limits
+from lpre_plant.model.scaling import mixture_ratios
+from lpre_plant.model.smooth import safe_ratio
+from lpre_plant.model.valves import section_max
 from lpre_preproc.equilibrium import (
     REFERENCE_NAMES,
     Preprocessor,

@@ -26,7 +26,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64MultiArray
 
-from lpre_plant import interfaces as itf
+from lpre_plant.graph import contract as itf
 from lpre_preproc.equilibrium import Preprocessor
 from rosproc import stop
 

@@ -1,4 +1,4 @@
-"""Recording and replay: the MCAP layout, lpre_plant.bag, the recorder and the player.
+"""Recording and replay: the MCAP layout, lpre_plant.recording.bag, the recorder and the player.
 
 The layout is checked with two readers that share no code with the writer:
 rosbags (the rosbag2 reader the report also can use) and the mcap library's
@@ -25,9 +25,9 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys.msg import get_types_from_msg
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from lpre_plant import bag
-from lpre_plant import interfaces as itf
 from lpre_plant.errors import MessageError, RecordingError
+from lpre_plant.graph import contract as itf
+from lpre_plant.recording import bag
 from recording_peer import (
     REFERENCE_T_S,
     STREAM_TOPICS,

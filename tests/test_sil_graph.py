@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lpre_controller.closed_loop import run_closed_loop
+from lpre_controller.bench.closed_loop import run_closed_loop
 from lpre_controller.registry import build_controller
-from lpre_plant.scenario import RunConfig
+from lpre_plant.model.run_config import RunConfig
 
 pytestmark = pytest.mark.ros
 
@@ -119,8 +119,8 @@ def test_nodes_drop_malformed_messages_and_keep_running(ros_processes, ros_env, 
 
 def test_actuator_follows_a_step_as_a_rate_limited_second_order_servo(
         ros_processes, ros_env, tmp_path):
-    from lpre_plant.actuator import ServoParameters, ValveServo
-    from lpre_plant.scenario import servo_at_start
+    from lpre_plant.model.run_config import servo_at_start
+    from lpre_plant.model.servo import ServoParameters, ValveServo
 
     act = ros_processes(["-m", "lpre_plant.actuator_node"], ros_env)
     drive = ros_processes([HERE / "graph_drive.py", "actuator", tmp_path / "a.json"], ros_env)
@@ -140,7 +140,7 @@ def test_actuator_follows_a_step_as_a_rate_limited_second_order_servo(
 
 
 def test_conversion_round_trip_over_topics(ros_processes, ros_env, tmp_path):
-    from lpre_plant.valves import sections_from_angles
+    from lpre_plant.model.valves import sections_from_angles
 
     ros_processes(["-m", "lpre_plant.conversion_node"], ros_env)
     drive = ros_processes([HERE / "graph_drive.py", "conversion", tmp_path / "c.json"], ros_env)

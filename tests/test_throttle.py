@@ -7,8 +7,7 @@ import importlib.util
 import numpy as np
 import pytest
 
-from lpre_controller.errors import ControllerError
-from lpre_controller.reference_schedule import (
+from lpre_controller.bench.schedule import (
     ReferenceGrid,
     ReferenceSchedule,
     ScheduleError,
@@ -16,6 +15,7 @@ from lpre_controller.reference_schedule import (
     default_profile,
     run_scheduled,
 )
+from lpre_controller.errors import ControllerError
 
 # --- profile ---------------------------------------------------------------------
 
@@ -181,9 +181,9 @@ def test_schedule_refuses_profile_outside_grid_and_time_going_back():
 
 def test_constant_schedule_reproduces_run_closed_loop():
     """With a profile that never moves, the scheduled loop is run_closed_loop exactly."""
-    from lpre_controller.closed_loop import run_closed_loop
+    from lpre_controller.bench.closed_loop import run_closed_loop
     from lpre_controller.registry import build_controller
-    from lpre_plant.scenario import RunConfig
+    from lpre_plant.model.run_config import RunConfig
 
     grid = ReferenceGrid(np.array([1.0]), np.ones((1, 12)), np.ones((1, 5)))
     cfg = RunConfig(seed=-1, t_end_s=1.62)
@@ -219,7 +219,7 @@ def test_throttle_script_short_ramp(repo_root, tmp_path):
 
 
 def test_setpoint_limiter_moves_at_the_rate_and_is_due_every_dp():
-    from lpre_controller.reference_schedule import SetpointLimiter, ThrottleProfile
+    from lpre_controller.bench.schedule import SetpointLimiter, ThrottleProfile
 
     lim = SetpointLimiter(ThrottleProfile(((3.0, 1.0), (3.0, 0.7))), rate_max_per_s=0.5,
                           relinearise_dp=0.01)

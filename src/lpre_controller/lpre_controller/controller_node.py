@@ -30,10 +30,10 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
-from lpre_plant import interfaces as itf
-from lpre_plant.limits import evaluate_limits
-from lpre_plant.nlss import engine_scaling
-from lpre_plant.node_support import (
+from lpre_controller.errors import ControllerError
+from lpre_controller.registry import build_controller, load_tuning, settings_class
+from lpre_plant.graph import contract as itf
+from lpre_plant.graph.node_support import (
     ClockWatchdog,
     VectorInput,
     WhenMatched,
@@ -44,11 +44,10 @@ from lpre_plant.node_support import (
     spin_until,
     vector_publisher,
 )
-from lpre_plant.parameters import build_engine
-from lpre_plant.scenario import initial_command_sections
-
-from .errors import ControllerError
-from .registry import build_controller, load_tuning, settings_class
+from lpre_plant.model.limits import evaluate_limits
+from lpre_plant.model.nlss import engine_scaling
+from lpre_plant.model.parameters import build_engine
+from lpre_plant.model.run_config import initial_command_sections
 
 __all__ = ["ControllerNode", "main"]
 

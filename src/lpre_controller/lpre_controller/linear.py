@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from .errors import ControllerError
-from .settings import N_U, N_X
+from lpre_controller.errors import ControllerError
+from lpre_controller.settings import N_U, N_X
 
 __all__ = ["LinearModel", "linearise", "zoh", "check_reference", "check_vector"]
 
@@ -85,7 +85,7 @@ class LinearModel:
 
 
 def linearise(model: Any, x_r: Any, u_r: Any, dt_s: float) -> LinearModel:
-    """Linearise an NLSS (`lpre_plant.nlss.NLSS`, e.g. f_s) at (x_r, u_r) and discretise.
+    """Linearise an NLSS (`lpre_plant.model.nlss.NLSS`, e.g. f_s) at (x_r, u_r) and discretise.
 
     model must offer `jacobians(x, u) -> (A, B)` and `rhs(x, u)` on numpy arrays.
     """

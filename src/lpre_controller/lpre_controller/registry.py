@@ -19,7 +19,7 @@ from typing import Any
 
 import yaml
 
-from .errors import ControllerError
+from lpre_controller.errors import ControllerError
 
 __all__ = ["ControllerKind", "build_controller", "settings_class", "default_settings",
            "tuning_file", "load_tuning"]
@@ -40,13 +40,13 @@ class _Entry:
 
 _REGISTRY: Mapping[ControllerKind, _Entry] = {
     ControllerKind.MPC: _Entry("lpre_controller.settings:MPCSettings",
-                               "lpre_controller.mpc:build_mpc"),
+                               "lpre_controller.mpc.robust_mpc:build_mpc"),
     ControllerKind.PID: _Entry("lpre_controller.settings:PIDSettings",
-                               "lpre_controller.pid:build_pid"),
+                               "lpre_controller.baselines.pid:build_pid"),
     ControllerKind.LQR: _Entry("lpre_controller.settings:LQRSettings",
-                               "lpre_controller.lqr:build_lqr"),
+                               "lpre_controller.baselines.lqr:build_lqr"),
     ControllerKind.OL: _Entry("lpre_controller.settings:OpenLoopSettings",
-                              "lpre_controller.open_loop:build_open_loop"),
+                              "lpre_controller.baselines.open_loop:build_open_loop"),
 }
 
 
@@ -101,7 +101,7 @@ def build_controller(kind: str | ControllerKind, settings: Any | Mapping[str, An
     elif isinstance(settings, Mapping):
         settings = cls.from_dict(dict(settings))
     if model is None:
-        from lpre_plant.nlss import build_fs
+        from lpre_plant.model.nlss import build_fs
 
         model = build_fs()
     return _load(entry.builder)(model, settings)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, fields
 from enum import StrEnum
 from typing import Any
 
-from .errors import ControllerError
+from lpre_controller.errors import ControllerError
 
 __all__ = [
     "N_X",

@@ -27,17 +27,21 @@ import rclpy
 import rclpy.clock
 from rclpy.node import Node
 
-from lpre_plant import interfaces as itf
-from lpre_plant.input_pump import LatestClock
-from lpre_plant.node_support import (
+from lpre_controller.bench.schedule import (
+    ScheduleError,
+    SetpointLimiter,
+    ThrottleProfile,
+    default_profile,
+)
+from lpre_plant.graph import contract as itf
+from lpre_plant.graph.input_pump import LatestClock
+from lpre_plant.graph.node_support import (
     ClockWatchdog,
     publish_vector,
     run_node,
     spin_until,
     vector_publisher,
 )
-
-from .reference_schedule import ScheduleError, SetpointLimiter, ThrottleProfile, default_profile
 
 __all__ = ["ThrottleNode", "profile_from_flat", "main"]
 

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 from rclpy.node import Node
 
-from . import interfaces as itf
-from .node_support import (
+from lpre_plant.graph import contract as itf
+from lpre_plant.graph.node_support import (
     ClockWatchdog,
     VectorInput,
     WhenMatched,
@@ -29,7 +29,7 @@ from .node_support import (
     spin_until,
     vector_publisher,
 )
-from .scenario import servo_at_start
+from lpre_plant.model.run_config import servo_at_start
 
 __all__ = ["ActuatorNode", "main"]
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 from rclpy.node import Node
 
-from . import interfaces as itf
-from .node_support import (
+from lpre_plant.graph import contract as itf
+from lpre_plant.graph.node_support import (
     ClockWatchdog,
     VectorInput,
     WhenMatched,
@@ -22,7 +22,7 @@ from .node_support import (
     spin_until,
     vector_publisher,
 )
-from .valves import angles_from_sections, section_max
+from lpre_plant.model.valves import angles_from_sections, section_max
 
 __all__ = ["ConversionNode", "main"]
 

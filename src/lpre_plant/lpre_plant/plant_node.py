@@ -24,16 +24,16 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from . import interfaces as itf
-from .input_pump import InputPump
-from .node_support import (
+from lpre_plant.graph import contract as itf
+from lpre_plant.graph.input_pump import InputPump
+from lpre_plant.graph.node_support import (
     VectorInput,
     declare_extra_subscribers,
     declare_run_config,
     publish_vector,
     vector_publisher,
 )
-from .scenario import plant_at_start
+from lpre_plant.model.run_config import plant_at_start
 
 __all__ = ["PlantNode", "main"]
 

@@ -11,7 +11,8 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import __version__, interfaces
+from lpre_plant import __version__
+from lpre_plant.graph import contract as interfaces
 
 
 def contract() -> dict[str, object]:

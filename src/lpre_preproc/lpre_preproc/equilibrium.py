@@ -26,14 +26,13 @@ from types import MappingProxyType
 
 import numpy as np
 
-from lpre_plant.limits import OperationalLimits, evaluate_limits, nominal_limits
-from lpre_plant.nlss import NLSS, build_fc
-from lpre_plant.scaling import N_U, N_X, SECTION_NAMES, STATE_NAMES, mixture_ratios
-from lpre_plant.valves import section_max
-
-from .errors import InfeasibleSetpoint, SetpointError
-from .flows import fixed_states
-from .kkt import (
+from lpre_plant.model.limits import OperationalLimits, evaluate_limits, nominal_limits
+from lpre_plant.model.nlss import NLSS, build_fc
+from lpre_plant.model.scaling import N_U, N_X, SECTION_NAMES, STATE_NAMES, mixture_ratios
+from lpre_plant.model.valves import section_max
+from lpre_preproc.errors import InfeasibleSetpoint, SetpointError
+from lpre_preproc.flows import fixed_states
+from lpre_preproc.kkt import (
     FREE_STATE_INDEX,
     N_EQ,
     N_Z,
@@ -43,7 +42,7 @@ from .kkt import (
     build_problem,
     solve_kkt,
 )
-from .setpoint import (
+from lpre_preproc.setpoint import (
     NOMINAL_SETPOINT,
     Setpoint,
     SetpointEnvelope,
@@ -87,7 +86,7 @@ class PreprocSettings:
     max_opening_fraction: sections must stay within this fraction of full
     opening (valves.section_max) at a reference; 1.0 = full stroke.
     enforce_limits: refuse an equilibrium that breaks an operational limit
-    (speeds, pressures, mixture ratios; lpre_plant.limits) by more than
+    (speeds, pressures, mixture ratios; lpre_plant.model.limits) by more than
     limit_tolerance (round-off of a setpoint exactly on a bound).
     residual_max: the largest accepted residual norm of the Sec. 3.1 system
     (`equilibrium_residuals`).
@@ -142,7 +141,7 @@ class Reference:
 
     x_r (12) and u_r (5) are non-dimensional (DESIGN.md order). residual_norm
     is the 2-norm of `equilibrium_residuals` at (x_r, u_r). margins maps each
-    operational limit (lpre_plant.limits names) to its distance from the
+    operational limit (lpre_plant.model.limits names) to its distance from the
     nearest bound (negative when violated). active_bounds names sections held
     at their upper bound by the least-change rule. iterations counts Newton
     iterations over all continuation steps; solve_time_s is wall time.

@@ -7,7 +7,7 @@ g = mdot_VGH, (mdot_VCO + MR_GG g) / (mdot_VCH + g) = MR_PI gives
 g = (mdot_VCO - MR_PI mdot_VCH) / (MR_PI - MR_GG), positive only when MR_PI
 lies strictly between MR_GG and MR_CC.
 
-f_c evaluates C* at the regularised ratio `lpre_plant.smooth.safe_ratio`
+f_c evaluates C* at the regularised ratio `lpre_plant.model.smooth.safe_ratio`
 of the flows, not at the plain quotient. The two differ by eps^2/(2 m^2),
 about 1e-13 relative here; `chamber_flows_kg_s` still evaluates C* at the
 regularised ratio of its own flows (one fixed-point pass), so the throat
@@ -19,12 +19,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from lpre_plant import thermo
-from lpre_plant.nlss import NLSS
-from lpre_plant.smooth import safe_ratio
-
-from .errors import InfeasibleSetpoint
-from .setpoint import Setpoint
+from lpre_plant.model import thermo
+from lpre_plant.model.nlss import NLSS
+from lpre_plant.model.smooth import safe_ratio
+from lpre_preproc.errors import InfeasibleSetpoint
+from lpre_preproc.setpoint import Setpoint
 
 __all__ = [
     "FIXED_STATE_INDEX",

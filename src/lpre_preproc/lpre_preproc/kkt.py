@@ -26,10 +26,9 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import lu_factor, lu_solve, null_space
 
-from lpre_plant.nlss import NLSS
-from lpre_plant.scaling import N_U, N_X
-
-from .flows import FIXED_STATE_INDEX
+from lpre_plant.model.nlss import NLSS
+from lpre_plant.model.scaling import N_U, N_X
+from lpre_preproc.flows import FIXED_STATE_INDEX
 
 __all__ = [
     "EQUATION_INDEX",

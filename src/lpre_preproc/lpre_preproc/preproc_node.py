@@ -24,18 +24,17 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from lpre_plant import interfaces as itf
-from lpre_plant.input_pump import LatestClock
-from lpre_plant.node_support import (
+from lpre_plant.graph import contract as itf
+from lpre_plant.graph.input_pump import LatestClock
+from lpre_plant.graph.node_support import (
     ClockWatchdog,
     VectorInput,
     publish_vector,
     vector_publisher,
 )
-
-from .equilibrium import Preprocessor, PreprocSettings, Reference, StartMode
-from .errors import SetpointError
-from .setpoint import NOMINAL_SETPOINT
+from lpre_preproc.equilibrium import Preprocessor, PreprocSettings, Reference, StartMode
+from lpre_preproc.errors import SetpointError
+from lpre_preproc.setpoint import NOMINAL_SETPOINT
 
 __all__ = ["PreprocNode", "main"]
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .errors import SetpointError
+from lpre_preproc.errors import SetpointError
 
 __all__ = [
     "NOMINAL_SETPOINT",
@@ -30,7 +30,7 @@ __all__ = [
     "parse_setpoint",
 ]
 
-#: Element names, as on /lpre/setpoint (lpre_plant.interfaces.SETPOINT_NAMES).
+#: Element names, as on /lpre/setpoint (lpre_plant.graph.contract.SETPOINT_NAMES).
 SETPOINT_NAMES: tuple[str, ...] = ("p_CC_r", "MR_PI_r", "MR_CC_r", "MR_GG_r")
 
 
@@ -66,7 +66,7 @@ class SetpointEnvelope:
     """Closed ranges (lo, hi) of each setpoint element that the preprocessor accepts.
 
     Defaults: the mixture-ratio bands are the operational limits of
-    `lpre_plant.limits.OperationalLimits` (MR_CC 5..7, MR_GG 0.8..1.2,
+    `lpre_plant.model.limits.OperationalLimits` (MR_CC 5..7, MR_GG 0.8..1.2,
     MR_PI 4.5..6); the pressure band is 0.6..1.3, wider than the 0.7..1.2
     operating range of DESIGN.md, up to the 130 bar structural limit, so that
     points just outside the operating range are judged by the physics (valve

@@ -1,0 +1,1 @@
+"""The baselines the MPC is compared with: open loop, decentralised PID, LQR."""

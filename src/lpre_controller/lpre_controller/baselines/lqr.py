@@ -1,0 +1,96 @@
+"""LQR baseline with integral action on the MPC's linearisation (seed paper Sec. 4.1).
+
+The ZOH model of f_s at the reference is augmented with integral states of
+the four tracked quantities, z_{k+1} = z_k + dt K_I C_y dx_k, with C_y the
+rows of p_CC, MR_CC, MR_GG and MR_PI linear in the flows (`setpoint_rows`);
+the discrete Riccati equation of (A_aug, B_aug, dt blkdiag(Q, S), dt R) gives
+du = K_aug (dx, z). The MPC's x_z (p_CC and four flows) is not used here: at
+every equilibrium p_CC is proportional to mdot_VCH + mdot_VCO (choked
+throat), so five integrators of x_z have one direction no input can move at
+steady state, an eigenvalue 1 of the augmented pair that is not stabilisable
+and for which the Riccati equation has no solution. The command
+is clipped to the section bounds and rate limits; the integrators hold while
+any channel is clipped (conditional integration, anti-windup). It knows
+nothing of the state constraints.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from lpre_controller.baselines.base import BaselineBase, setpoint_rows
+from lpre_controller.errors import SolverError
+from lpre_controller.linear import LinearModel, linearise
+from lpre_controller.settings import N_U, N_X, LQRSettings
+
+_N_I = 4  # integral states: p_CC, MR_CC, MR_GG, MR_PI
+
+__all__ = ["LQRController", "build_lqr", "lqr_integral_gain"]
+
+
+def lqr_integral_gain(lin: LinearModel, c_y: np.ndarray, settings: LQRSettings
+                      ) -> np.ndarray:
+    """K_aug (5 x 16) of the discrete LQR on (dx, z); du = K_aug @ (dx, z)."""
+    dt = settings.dt_s
+    a = np.zeros((N_X + _N_I, N_X + _N_I))
+    a[:N_X, :N_X] = lin.a_d
+    a[N_X:, :N_X] = dt * np.diag(settings.k_i_diag_1_s) @ c_y
+    a[N_X:, N_X:] = np.eye(_N_I)
+    b = np.zeros((N_X + _N_I, N_U))
+    b[:N_X] = lin.b_d
+    q = dt * np.diag(np.concatenate([settings.q_diag, settings.s_diag]))
+    r = dt * np.diag(settings.r_diag)
+    try:
+        x = scipy.linalg.solve_discrete_are(a, b, q, r)
+    except (np.linalg.LinAlgError, ValueError) as err:
+        raise SolverError(f"discrete Riccati equation of the LQR failed: {err}") from err
+    k = -np.linalg.solve(r + b.T @ x @ b, b.T @ x @ a)
+    rho = float(np.max(np.abs(np.linalg.eigvals(a + b @ k))))
+    if not rho < 1.0:
+        raise SolverError(f"LQR closed loop not stable (spectral radius {rho:.4f})")
+    return k
+
+
+class LQRController(BaselineBase):
+    """Discrete LQR with integral action, rescheduled at every reference."""
+
+    settings_type = LQRSettings
+    name = "lqr"
+
+    def __init__(self, model: Any, settings: LQRSettings | None = None,
+                 limits: Any | None = None) -> None:
+        super().__init__(model, settings, limits)
+        self._z = np.zeros(_N_I)
+        self.gain = np.zeros((N_U, N_X + _N_I))
+        self._c_y = np.zeros((_N_I, N_X))
+        self._dx = np.zeros(N_X)
+
+    def _on_reset(self) -> None:
+        self.lin = linearise(self.model, self.x_r, self.u_r, self.settings.dt_s)
+        self._c_y = setpoint_rows(self.model.scaling, self.x_r)
+        self.gain = lqr_integral_gain(self.lin, self._c_y, self.settings)
+        self._z = np.zeros(_N_I)
+
+    @property
+    def integral_state(self) -> np.ndarray:
+        return self._z.copy()
+
+    def _command(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
+        self._dx = dx
+        return self.u_r + self.gain @ np.concatenate([dx, self._z])
+
+    def _after_limit(self, x: np.ndarray, u: np.ndarray) -> None:
+        if not np.any(self._clipped):
+            self._z = self._z + self.settings.dt_s * np.asarray(self.settings.k_i_diag_1_s) \
+                * (self._c_y @ self._dx)
+
+
+def build_lqr(model: Any, settings: LQRSettings | None = None, limits: Any | None = None,
+              x_r: Any | None = None, u_r: Any | None = None) -> LQRController:
+    """An LQR controller, reset at (x_r, u_r) (default: the nominal point)."""
+    ctrl = LQRController(model, settings, limits)
+    ctrl.reset(np.ones(N_X) if x_r is None else x_r, np.ones(N_U) if u_r is None else u_r)
+    return ctrl

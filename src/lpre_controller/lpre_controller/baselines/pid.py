@@ -1,0 +1,113 @@
+"""Decentralised PID baseline (seed paper Sec. 4.1), one loop per tracked quantity.
+
+Pairing (physical roles, checked with the relative gain array, RGA, of the
+steady-state gains of the linearised f_s from the sections to p_CC, MR_CC,
+MR_GG and MR_PI):
+* p_CC  <- A_VGH: the GG fuel valve sets the GG flow, hence the turbine
+  power, the pump speeds and the chamber pressure;
+* MR_CC <- A_VCH: the main fuel valve sets the chamber fuel flow against
+  the oxidiser flow;
+* MR_GG <- A_VGO: the GG oxidiser valve sets the GG mixture ratio (its
+  temperature);
+* MR_PI <- A_VCO: the main oxidiser valve carries most of the engine's LOX,
+  so it sets the engine's total LOX against LH2 balance;
+* A_VGC is held at its reference section u_r (feed-forward only).
+The RGA diagonal of this pairing is (0.44, 6.87, 0.45, 6.11) at p_CC = 1,
+(0.41, 6.99, 0.32, 6.42) at 0.7 and (0.48, 7.01, 0.41, 5.94) at 1.2, and the
+low-gain integral loop G diag(1/g_ii) has eigenvalues in the right half plane
+throughout (min real part 0.08): decentralised integral control is possible.
+MR_CC <- VCO and MR_PI <- VGC, tried first, give RGA elements of -22 and
+drift to saturation (docs/controllers.md).
+
+Errors are written linearly in the dimensional flows (`setpoint_rows`) so
+that they stay finite at the low flows of the start of the continuous phase.
+Each loop is a PI(D) with derivative on the filtered measurement and
+back-calculation anti-windup; its proportional gain is loop_gain / |g| with
+g the steady-state gain of the paired channel of the linearisation at the
+reference (sign included), so the loops follow the operating point. The
+commands are clipped to the section bounds and rate limits; the state
+constraints are unknown to it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from lpre_controller.baselines.base import BaselineBase, setpoint_rows
+from lpre_controller.errors import ControllerError
+from lpre_controller.linear import linearise
+from lpre_controller.settings import N_U, N_X, PIDSettings
+
+__all__ = ["PIDController", "build_pid", "PAIRING"]
+
+# (loop name, index of the paired section in u)
+PAIRING: tuple[tuple[str, int], ...] = (
+    ("p_CC", 2),  # A_VGH
+    ("MR_CC", 0),  # A_VCH
+    ("MR_GG", 3),  # A_VGO
+    ("MR_PI", 1),  # A_VCO
+)
+HELD = 4  # A_VGC stays at u_r
+
+
+class PIDController(BaselineBase):
+    """Four decentralised PI(D) loops with anti-windup (pairing in the module docstring)."""
+
+    settings_type = PIDSettings
+    name = "pid"
+
+    def __init__(self, model: Any, settings: PIDSettings | None = None,
+                 limits: Any | None = None) -> None:
+        super().__init__(model, settings, limits)
+        self._c = np.zeros((4, N_X))
+        self.kp = np.zeros(4)
+        self._integ = np.zeros(4)
+        self._y_filt = np.zeros(4)
+        self._d_prev = np.zeros(4)
+        self._u_unclipped = np.zeros(N_U)
+        self._e = np.zeros(4)
+
+    def _on_reset(self) -> None:
+        st = self.settings
+        self.lin = linearise(self.model, self.x_r, self.u_r, st.dt_s)
+        self._c = setpoint_rows(self.model.scaling, self.x_r)
+        dc = self.lin.dc_gain()
+        g = np.array([self._c[i] @ dc[:, j] for i, (_, j) in enumerate(PAIRING)])
+        if np.any(np.abs(g) < 1e-12):
+            raise ControllerError(f"PID: a paired channel has no steady-state gain: {g}")
+        # e = r - y, so the controller gain carries the sign of the plant gain
+        self.kp = np.asarray(st.loop_gain) / np.abs(g) * np.sign(g)
+        self._integ = np.zeros(4)
+        self._y_filt = self._c @ self.x_r
+        self._d_prev = np.zeros(4)
+
+    def _command(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
+        st = self.settings
+        y = self._c @ x
+        e = -(self._c @ dx)
+        self._e = e
+        a = st.dt_s / (st.derivative_filter_s + st.dt_s)
+        y_f = self._y_filt + a * (y - self._y_filt)
+        d = -self.kp * np.asarray(st.td_s) * (y_f - self._y_filt) / st.dt_s
+        self._y_filt = y_f
+        u = self.u_r.copy()
+        for i, (_, j) in enumerate(PAIRING):
+            u[j] += self.kp[i] * e[i] + self._integ[i] + d[i]
+        self._u_unclipped = u
+        return u
+
+    def _after_limit(self, x: np.ndarray, u: np.ndarray) -> None:
+        st = self.settings
+        for i, (_, j) in enumerate(PAIRING):
+            back = (u[j] - self._u_unclipped[j]) / st.antiwindup_s
+            self._integ[i] += st.dt_s * (self.kp[i] * self._e[i] / st.ti_s[i] + back)
+
+
+def build_pid(model: Any, settings: PIDSettings | None = None, limits: Any | None = None,
+              x_r: Any | None = None, u_r: Any | None = None) -> PIDController:
+    """A PID controller, reset at (x_r, u_r) (default: the nominal point)."""
+    ctrl = PIDController(model, settings, limits)
+    ctrl.reset(np.ones(N_X) if x_r is None else x_r, np.ones(N_U) if u_r is None else u_r)
+    return ctrl

@@ -1,0 +1,652 @@
+"""Seeded closed-loop runs, one at a time or many at once, and what they add up to.
+
+A `RunSpec` names one in-process run (controller, setpoint, dispersion seed,
+window); `run_one(spec)` builds the preprocessor reference and the controller,
+runs `run_closed_loop` and scores it with `lpre_plant.evaluation.kpis` exactly as
+scripts/report.py scores a recording of the ROS graph (commanded sections
+held onto the state samples, their backward-difference velocities checked).
+The result is a plain, picklable `RunResult`, so the same function runs in a
+process pool or on a Dask cluster:
+
+    with make_executor("process", workers=2) as ex:
+        results = run_campaign(specs, ex, on_result=bar.update)
+    summary = summarise(results, hold_from_s=1.9)
+
+An executor only has to map a function over items and hand back
+(index, result) pairs as they finish (`RunExecutor`); `SerialExecutor`,
+`ProcessExecutor` (concurrent.futures) and `DaskExecutor`
+(distributed.Client on a scheduler address) are chosen by `ExecutorKind`.
+Results are ordered by index whatever the completion order, and a run is a
+pure function of its spec, so every executor gives the same numbers.
+
+The preprocessor (lpre_preproc) and Dask are imported when first needed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import time
+import traceback
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from enum import StrEnum
+from typing import Any, Protocol
+
+import numpy as np
+
+from lpre_controller.bench.closed_loop import ClosedLoopRun, run_closed_loop
+from lpre_controller.errors import ControllerError
+from lpre_controller.protocol import StatusCode
+from lpre_plant.evaluation.kpis import STATIC_ERROR_KEYS, KpiWindow, compute_kpis
+from lpre_plant.model.limits import OperationalLimits, nominal_limits
+from lpre_plant.model.run_config import RunConfig
+
+__all__ = [
+    "NOMINAL_SETPOINT",
+    "HOLD_FROM_S",
+    "START_MODES",
+    "RunSpec",
+    "RunResult",
+    "RunExecutor",
+    "ExecutorKind",
+    "SerialExecutor",
+    "ProcessExecutor",
+    "DaskExecutor",
+    "make_executor",
+    "campaign_specs",
+    "run_one",
+    "single_thread_numerics",
+    "run_campaign",
+    "score_run",
+    "summarise",
+    "sil_command",
+    "jsonable",
+    "source_revision",
+]
+
+#: (p_CC_r, MR_PI_r, MR_CC_r, MR_GG_r) of the nominal point (DESIGN.md order).
+NOMINAL_SETPOINT: tuple[float, float, float, float] = (1.0, 5.25, 6.0, 1.0)
+#: Where a run's start sequence ramps the valves (RunSpec.start).
+START_MODES = ("reference", "nominal")
+#: From this time on every constraint must hold (seed paper Sec. 4) [s].
+HOLD_FROM_S = 1.9
+#: Relative margin on the sectional-velocity limits when scoring (see scoring_limits).
+RATE_TOLERANCE = 1e-9
+_I_PCC, _I_WH, _I_WO = 2, 0, 1
+
+
+# --- one run ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One in-process closed-loop run.
+
+    controller: registry kind (mpc, pid, lqr, ol); setpoint in DESIGN.md order;
+    seed: dispersion seed (negative: the nominal engine); window [s];
+    keep_trace: also return the full trajectory (for plots); start: where the
+    start sequence ramps the valves, "reference" (the setpoint's u_r, as the
+    seed paper's open loop at each point) or "nominal" (u = 1 whatever the
+    setpoint).
+    """
+
+    controller: str
+    setpoint: tuple[float, float, float, float] = NOMINAL_SETPOINT
+    seed: int = -1
+    t_start_s: float = 1.5
+    t_end_s: float = 3.0
+    keep_trace: bool = False
+    start: str = "reference"
+
+    def __post_init__(self) -> None:
+        if self.start not in START_MODES:
+            raise ControllerError(f"start must be one of {START_MODES}, got {self.start!r}")
+        sp = tuple(float(v) for v in self.setpoint)
+        if len(sp) != 4 or not all(math.isfinite(v) and v > 0.0 for v in sp):
+            raise ControllerError(f"setpoint must be 4 positive numbers (p_CC_r, MR_PI_r, "
+                                  f"MR_CC_r, MR_GG_r), got {self.setpoint!r}")
+        object.__setattr__(self, "setpoint", sp)
+        if not isinstance(self.seed, (int, np.integer)):
+            raise ControllerError(f"seed must be an integer, got {self.seed!r}")
+        object.__setattr__(self, "seed", int(self.seed))
+
+    def config(self, u_r: Sequence[float] | None = None) -> RunConfig:
+        """The run's RunConfig; u_r (the setpoint's sections) is needed for start
+        "reference"."""
+        if self.start == "reference" and u_r is None:
+            raise ControllerError("a start towards the reference needs its u_r")
+        start = tuple(float(v) for v in u_r) if self.start == "reference" else None
+        return RunConfig(seed=self.seed, t_start_s=self.t_start_s, t_end_s=self.t_end_s,
+                         start_sections=start)
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What one run gives back (plain data, cheap to pickle).
+
+    kpis: `Kpis.as_dict()` (None when the run failed, see error); holds: every
+    constraint held from `hold_from_s` to the end; digest: SHA-256 of the state
+    trajectory (equal digests, equal runs); solver: step counts by status and
+    solve times [ms]; wall_s: the whole run including plant set-up [s];
+    trace: {"t", "x", "u", "t_ctrl", "u_cmd"} arrays when asked for;
+    sampled: p_CC, omega_H, omega_O and the three MRs at the control ticks.
+    """
+
+    spec: RunSpec
+    kpis: Mapping[str, Any] | None
+    holds: bool
+    hold_from_s: float
+    digest: str
+    solver: Mapping[str, Any]
+    wall_s: float
+    error: str | None = None
+    sampled: Mapping[str, list[float]] = field(default_factory=dict)
+    trace: Mapping[str, np.ndarray] | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+    def to_dict(self, with_sampled: bool = False) -> dict[str, Any]:
+        """JSON-ready dict (without the trace; the sampled series on request)."""
+        d = {"spec": asdict(self.spec), "kpis": self.kpis, "holds": self.holds,
+             "hold_from_s": self.hold_from_s, "digest": self.digest,
+             "solver": dict(self.solver), "wall_s": self.wall_s, "error": self.error}
+        d["spec"]["setpoint"] = list(self.spec.setpoint)
+        if with_sampled:
+            d["sampled"] = {k: list(v) for k, v in self.sampled.items()}
+        return d
+
+
+_PER_PROCESS: dict[str, Any] = {}
+
+
+def _preprocessor():
+    """One preprocessor per process (it caches the setpoints it has solved)."""
+    if "pre" not in _PER_PROCESS:
+        from lpre_preproc.equilibrium import build_preprocessor
+
+        _PER_PROCESS["pre"] = build_preprocessor()
+    return _PER_PROCESS["pre"]
+
+
+def _scaling():
+    if "scaling" not in _PER_PROCESS:
+        from lpre_plant.model.nlss import engine_scaling
+        from lpre_plant.model.parameters import build_engine
+
+        _PER_PROCESS["scaling"] = engine_scaling(build_engine())
+    return _PER_PROCESS["scaling"]
+
+
+def reference_for(setpoint: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """(x_r, u_r) of the preprocessor at setpoint (DESIGN.md order)."""
+    ref = _preprocessor().solve(tuple(float(v) for v in setpoint))
+    return np.array(ref.x_r), np.array(ref.u_r)
+
+
+def _held(t_src: np.ndarray, values: np.ndarray, t_dst: np.ndarray) -> np.ndarray:
+    """Zero-order hold of values (stamped t_src) onto t_dst (report.py's `hold`)."""
+    idx = np.searchsorted(t_src, t_dst, side="right") - 1
+    if np.any(idx < 0):
+        raise ControllerError("a state sample lies before the first command")
+    return values[idx]
+
+
+def score_run(t, x, t_ctrl, u_cmd, setpoint: Sequence[float], scaling=None,
+              t_kpi_start_s: float | None = None):
+    """KPIs of a run the way scripts/report.py scores a recording.
+
+    The commanded sections u_cmd (stamped t_ctrl) are held onto the state
+    times t; their velocities are backward differences on the command samples
+    (the first one 0), held likewise, and checked against the rate limits.
+    """
+    t = np.asarray(t, dtype=float)
+    t_ctrl = np.asarray(t_ctrl, dtype=float)
+    u_cmd = np.asarray(u_cmd, dtype=float)
+    rate = np.zeros_like(u_cmd)
+    rate[1:] = np.diff(u_cmd, axis=0) / np.diff(t_ctrl)[:, None]
+    keep = t >= t_ctrl[0]
+    tk, xk = t[keep], np.asarray(x, dtype=float)[keep]
+    window = None if t_kpi_start_s is None else KpiWindow(t_start_s=t_kpi_start_s)
+    return compute_kpis(tk, xk, _held(t_ctrl, u_cmd, tk), _scaling() if scaling is None
+                        else scaling, setpoint, limits=scoring_limits(), window=window,
+                        u_rate=_held(t_ctrl, rate, tk))
+
+
+def scoring_limits() -> OperationalLimits:
+    """The nominal limits, with the sectional-velocity bounds widened by 1e-9 relative.
+
+    A command moved by exactly the largest step (u_prev +- rate dt, as every
+    controller clips it) differentiates back to rate (1 + ~1e-13); without the
+    margin that rounding would count as a violation of the velocity limit.
+    """
+    lim = nominal_limits()
+    return replace(lim, u_rate_max=lim.u_rate_max * (1.0 + RATE_TOLERANCE))
+
+
+def holds_from(kpis: Mapping[str, Any], hold_from_s: float = HOLD_FROM_S) -> bool:
+    """Every constraint holds from hold_from_s to the end of the run."""
+    v = kpis.get("constraints_verified_s")
+    return v is not None and v <= hold_from_s + 1e-9
+
+
+def _solver_stats(run: ClosedLoopRun) -> dict[str, Any]:
+    codes = [s.status for s in run.status]
+    times = np.array([s.solve_time_ms for s in run.status]) if run.status else np.zeros(1)
+    paths: dict[str, int] = {}
+    for s in run.status:
+        paths[s.solver_path] = paths.get(s.solver_path, 0) + 1
+    return {
+        "steps": len(codes),
+        "ok": sum(c == StatusCode.OK for c in codes),
+        "inaccurate": sum(c == StatusCode.INACCURATE for c in codes),
+        "failed": sum(c == StatusCode.FAILED for c in codes),
+        "fallbacks": sum(n for p, n in paths.items() if "fallback" in p),
+        "mean_solve_ms": float(np.mean(times)),
+        "max_solve_ms": float(np.max(times)),
+        "loop_wall_s": run.wall_s,
+    }
+
+
+def _sampled(run: ClosedLoopRun) -> dict[str, list[float]]:
+    """p_CC, speeds and MRs at the control ticks (a light trace for envelope plots)."""
+    step = run.config.ticks_per_control
+    x = run.x[::step]
+    mr_cc, mr_gg, mr_pi = (np.asarray(m, dtype=float) for m in _scaling().mixture_ratios(x))
+    return {"t": run.t[::step].tolist(), "p_CC": x[:, _I_PCC].tolist(),
+            "omega_H": x[:, _I_WH].tolist(), "omega_O": x[:, _I_WO].tolist(),
+            "MR_CC": mr_cc.tolist(), "MR_GG": mr_gg.tolist(), "MR_PI": mr_pi.tolist()}
+
+
+def digest(x: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(x, dtype="<f8").tobytes()).hexdigest()
+
+
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                "BLIS_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+def single_thread_numerics() -> None:
+    """One BLAS/OpenMP thread in this process from now on (idempotent).
+
+    A threaded BLAS may sum in another order, and the MPC's active set can turn
+    a last-bit difference into a 1e-13 one in the trajectory: runs would then
+    depend on where they ran. The variables cover libraries loaded later
+    (scipy's own OpenBLAS, loaded with scipy.linalg); threadpoolctl limits the
+    ones already loaded (numpy's).
+    """
+    if _PER_PROCESS.get("single_thread"):
+        return
+    for name in _THREAD_VARS:
+        os.environ[name] = "1"
+    import scipy.linalg  # noqa: F401 - load its BLAS now, so the limit below reaches it
+
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl is in requirements.lock
+        pass
+    else:
+        threadpool_limits(1)
+    _PER_PROCESS["single_thread"] = True
+
+
+def run_one(spec: RunSpec, hold_from_s: float = HOLD_FROM_S) -> RunResult:
+    """Run spec in this process and score it; a failure is returned, not raised.
+
+    The process is switched to one BLAS thread first (`single_thread_numerics`),
+    so the numbers are the same in this process, a pool worker or a Dask worker.
+    """
+    from lpre_controller.registry import build_controller
+
+    single_thread_numerics()
+    t0 = time.perf_counter()
+    try:
+        x_r, u_r = reference_for(spec.setpoint)
+        controller = build_controller(spec.controller)
+        run = run_closed_loop(controller, x_r, u_r, spec.config(u_r))
+        kpis = score_run(run.t, run.x, run.t_ctrl, run.u_cmd, spec.setpoint).as_dict()
+    except Exception as err:  # noqa: BLE001 - one bad run must not end a campaign
+        text = "".join(traceback.format_exception_only(type(err), err)).strip()
+        return RunResult(spec=spec, kpis=None, holds=False, hold_from_s=hold_from_s,
+                         digest="", solver={}, wall_s=time.perf_counter() - t0,
+                         error=f"{text}\n{traceback.format_exc(limit=-3)}")
+    trace = None
+    if spec.keep_trace:
+        trace = {"t": run.t, "x": run.x, "u": run.u, "t_ctrl": run.t_ctrl,
+                 "u_cmd": run.u_cmd}
+    return RunResult(spec=spec, kpis=kpis, holds=holds_from(kpis, hold_from_s),
+                     hold_from_s=hold_from_s, digest=digest(run.x), solver=_solver_stats(run),
+                     wall_s=time.perf_counter() - t0, sampled=_sampled(run), trace=trace)
+
+
+# --- executors -------------------------------------------------------------------
+
+
+class RunExecutor(Protocol):
+    """Maps a picklable function over items, yielding (index, result) as each ends."""
+
+    name: str
+    workers: int
+
+    def map_unordered(self, fn: Callable[[Any], Any], items: Sequence[Any]
+                      ) -> Iterator[tuple[int, Any]]: ...
+
+    def close(self) -> None: ...
+
+
+class _ContextMixin:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()  # type: ignore[attr-defined]
+
+
+class SerialExecutor(_ContextMixin):
+    """Everything in this process, in order (debugging, tiny campaigns)."""
+
+    name = "serial"
+    workers = 1
+
+    def map_unordered(self, fn, items):
+        for i, item in enumerate(items):
+            yield i, fn(item)
+
+    def close(self) -> None:
+        pass
+
+
+def _init_pool_worker() -> None:
+    single_thread_numerics()
+
+
+class ProcessExecutor(_ContextMixin):
+    """A local pool of worker processes (concurrent.futures), started fresh ("spawn")."""
+
+    name = "process"
+
+    def __init__(self, workers: int | None = None) -> None:
+        import concurrent.futures
+        import multiprocessing
+
+        self.workers = (os.cpu_count() or 1) if workers is None else int(workers)
+        if self.workers < 1:
+            raise ControllerError(f"workers must be >= 1, got {workers}")
+        self._futures = concurrent.futures
+        self._pool = concurrent.futures.ProcessPoolExecutor(
+            max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+            initializer=_init_pool_worker)
+
+    def map_unordered(self, fn, items):
+        pending = {self._pool.submit(fn, item): i for i, item in enumerate(items)}
+        try:
+            for fut in self._futures.as_completed(pending):
+                yield pending[fut], fut.result()
+        finally:
+            for fut in pending:
+                fut.cancel()
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+class DaskExecutor(_ContextMixin):
+    """Tasks on a Dask distributed cluster: `distributed.Client(address)`.
+
+    The workers must be able to import lpre_controller, lpre_plant and
+    lpre_preproc (the same venv, or the packages pip-installed there).
+    """
+
+    name = "dask"
+
+    def __init__(self, address: str, timeout_s: float = 30.0) -> None:
+        try:
+            import distributed
+        except ImportError as err:
+            raise ControllerError(f"a scheduler address needs dask[distributed]: {err}") from err
+        self._distributed = distributed
+        try:
+            self.client = distributed.Client(address, timeout=f"{timeout_s}s",
+                                             set_as_default=False)
+        except OSError as err:
+            raise ControllerError(f"cannot reach the Dask scheduler at {address!r}: "
+                                  f"{err}") from err
+        self.address = address
+        self.workers = max(1, sum(w.get("nthreads", 1) for w in
+                                  self.client.scheduler_info()["workers"].values()))
+
+    def map_unordered(self, fn, items):
+        futures = [self.client.submit(fn, item, pure=False) for item in items]
+        index = {f.key: i for i, f in enumerate(futures)}
+        try:
+            for fut in self._distributed.as_completed(futures, loop=self.client.loop):
+                yield index[fut.key], fut.result()
+        finally:
+            self.client.cancel(futures)
+
+    def close(self) -> None:
+        self.client.close()
+
+
+class ExecutorKind(StrEnum):
+    SERIAL = "serial"
+    PROCESS = "process"
+    DASK = "dask"
+
+
+_EXECUTORS: Mapping[ExecutorKind, Callable[..., Any]] = {
+    ExecutorKind.SERIAL: lambda workers, address, timeout_s: SerialExecutor(),
+    ExecutorKind.PROCESS: lambda workers, address, timeout_s: ProcessExecutor(workers),
+    ExecutorKind.DASK: lambda workers, address, timeout_s: DaskExecutor(_need(address),
+                                                                        timeout_s),
+}
+
+
+def _need(address: str | None) -> str:
+    if not address:
+        raise ControllerError("the dask executor needs a scheduler address (tcp://host:port)")
+    return address
+
+
+def make_executor(kind: str | ExecutorKind, workers: int | None = None,
+                  address: str | None = None, timeout_s: float = 30.0):
+    """An executor by kind: serial, process (local pool of `workers`) or dask (the
+    scheduler at `address`, waited for up to timeout_s)."""
+    try:
+        k = ExecutorKind(kind)
+    except ValueError:
+        known = ", ".join(e.value for e in ExecutorKind)
+        raise ControllerError(f"unknown executor {kind!r}; expected one of {known}") from None
+    return _EXECUTORS[k](workers=workers, address=address, timeout_s=timeout_s)
+
+
+# --- a campaign ------------------------------------------------------------------
+
+
+def campaign_specs(n: int, controller: str, seed0: int = 0,
+                   setpoint: Sequence[float] = NOMINAL_SETPOINT, t_start_s: float = 1.5,
+                   t_end_s: float = 3.0, start: str = "reference") -> list[RunSpec]:
+    """n runs of one controller on seeds seed0 .. seed0 + n - 1 (start: RunSpec.start)."""
+    if n < 1:
+        raise ControllerError(f"a campaign needs at least one run, got n = {n}")
+    if seed0 < 0:
+        raise ControllerError(f"seed0 must be >= 0 (negative seeds mean the nominal engine), "
+                              f"got {seed0}")
+    sp = tuple(float(v) for v in setpoint)
+    return [RunSpec(controller=controller, setpoint=sp, seed=seed0 + i,  # type: ignore[arg-type]
+                    t_start_s=t_start_s, t_end_s=t_end_s, start=start) for i in range(n)]
+
+
+def run_campaign(specs: Sequence[RunSpec], executor: RunExecutor,
+                 on_result: Callable[[RunResult], None] | None = None) -> list[RunResult]:
+    """Run every spec on executor; the results in the order of specs."""
+    out: list[RunResult | None] = [None] * len(specs)
+    for i, result in executor.map_unordered(run_one, list(specs)):
+        out[i] = result
+        if on_result is not None:
+            on_result(result)
+    missing = [i for i, r in enumerate(out) if r is None]
+    if missing:
+        raise ControllerError(f"the executor returned no result for runs {missing}")
+    return out  # type: ignore[return-value]
+
+
+def sil_command(spec: RunSpec, out_dir: str | None = None) -> str:
+    """The scripts/sil.py command that re-runs spec in the full ROS graph, recorded."""
+    sp = " ".join(f"{v:g}" for v in spec.setpoint)
+    out = out_dir or f"runs/{spec.controller}_seed{spec.seed}"
+    start = "" if spec.start == "reference" else f" --start {spec.start}"
+    return (f"scripts/sil.py --controller {spec.controller} --setpoint {sp} "
+            f"--seed {spec.seed}{start} --out {out}")
+
+
+_DIST_KEYS = ("settling_time_s", "overshoot_pct", "constraints_verified_s",
+              "settling_time_final_value_s", "iae_p_CC_s", "max_omega_H", "max_omega_O")
+
+
+def _kpi_value(kpis: Mapping[str, Any], key: str) -> float | None:
+    if key.startswith("static_error_pct."):
+        return kpis["static_error_pct"][key.split(".", 1)[1]]
+    return kpis[key]
+
+
+def distribution(values: Iterable[float | None]) -> dict[str, Any]:
+    """mean, std, min, p5, p50, p95, max of the defined values; n and n_undefined."""
+    vals = list(values)
+    v = np.array([x for x in vals if x is not None], dtype=float)
+    d: dict[str, Any] = {"n": int(v.size), "n_undefined": len(vals) - int(v.size)}
+    if v.size:
+        p5, p50, p95 = np.percentile(v, [5, 50, 95])
+        d.update(mean=float(v.mean()), std=float(v.std(ddof=1)) if v.size > 1 else 0.0,
+                 min=float(v.min()), p5=float(p5), p50=float(p50), p95=float(p95),
+                 max=float(v.max()))
+    return d
+
+
+def _violation_after(kpis: Mapping[str, Any]) -> float:
+    v = kpis.get("constraints_verified_s")
+    return math.inf if v is None else float(v)
+
+
+def _badness(r: RunResult) -> tuple:
+    """Sort key, worst first: failed, then not holding (latest verification), then
+    the largest static error."""
+    if r.kpis is None:
+        return (0, 0.0, 0.0)
+    errs = [e for e in r.kpis["static_error_pct"].values() if e is not None]
+    worst_err = max(errs) if errs else math.inf
+    if not r.holds:
+        return (1, -_violation_after(r.kpis), -worst_err)
+    return (2, -worst_err, -_violation_after(r.kpis))
+
+
+def _run_row(r: RunResult) -> dict[str, Any]:
+    row: dict[str, Any] = {"seed": r.spec.seed, "holds": r.holds,
+                           "sil_command": sil_command(r.spec)}
+    if r.kpis is None:
+        row["error"] = (r.error or "").splitlines()[0]
+        return row
+    k = r.kpis
+    row.update(constraints_verified_s=k["constraints_verified_s"],
+               settling_time_s=k["settling_time_s"], overshoot_pct=k["overshoot_pct"],
+               static_error_pct=dict(k["static_error_pct"]),
+               violated={n: {"worst": v, "time_s": k["time_violated_s"][n]}
+                         for n, v in k["worst_violation"].items() if v > 0.0},
+               solver_failed_steps=r.solver.get("failed", 0))
+    return row
+
+
+def summarise(results: Sequence[RunResult], worst: int = 5,
+              meta: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The campaign summary (summary.json): hold rate, KPI distributions, worst runs."""
+    if not results:
+        raise ControllerError("no results to summarise")
+    done = [r for r in results if r.ok]
+    hold_from = results[0].hold_from_s
+    n_hold = sum(r.holds for r in results)
+    dists = {key: distribution(_kpi_value(r.kpis, key) for r in done)  # type: ignore[arg-type]
+             for key in _DIST_KEYS}
+    for key in STATIC_ERROR_KEYS:
+        name = f"static_error_pct.{key}"
+        dists[name] = distribution(_kpi_value(r.kpis, name) for r in done)  # type: ignore
+    limits: dict[str, dict[str, Any]] = {}
+    for r in done:
+        for name, v in r.kpis["worst_violation"].items():  # type: ignore[index]
+            if v > 0.0:
+                e = limits.setdefault(name, {"runs": 0, "worst": 0.0, "seeds": []})
+                e["runs"] += 1
+                e["worst"] = max(e["worst"], v)
+                e["seeds"].append(r.spec.seed)
+    ranked = sorted(results, key=_badness)
+    solver = {
+        "failed_steps": sum(r.solver.get("failed", 0) for r in done),
+        "inaccurate_steps": sum(r.solver.get("inaccurate", 0) for r in done),
+        "fallback_steps": sum(r.solver.get("fallbacks", 0) for r in done),
+        "max_solve_ms": max((r.solver.get("max_solve_ms", 0.0) for r in done), default=0.0),
+        "mean_solve_ms": float(np.mean([r.solver.get("mean_solve_ms", 0.0) for r in done]))
+        if done else None,
+    }
+    return {
+        **(dict(meta) if meta else {}),
+        "n_runs": len(results),
+        "n_failed_runs": len(results) - len(done),
+        "hold_from_s": hold_from,
+        "constraint_hold_rate": n_hold / len(results),
+        "n_holding": n_hold,
+        "constraints_always_held_rate": sum(bool(r.kpis["constraints_always_held"])
+                                            for r in done) / len(results),
+        "settled_rate": sum(bool(r.kpis["settled"]) for r in done) / len(results),
+        "seeds_not_holding": [r.spec.seed for r in results if not r.holds],
+        "kpis": dists,
+        "violated_limits": limits,
+        "worst_runs": [_run_row(r) for r in ranked[:worst]],
+        "solver": solver,
+        "run_wall_s": distribution(r.wall_s for r in results),
+        "runs": [{"seed": r.spec.seed, "holds": r.holds, "digest": r.digest,
+                  "error": None if r.ok else (r.error or "").splitlines()[0],
+                  **({} if r.kpis is None else
+                     {"constraints_verified_s": r.kpis["constraints_verified_s"],
+                      "settling_time_s": r.kpis["settling_time_s"],
+                      "overshoot_pct": r.kpis["overshoot_pct"],
+                      "static_error_pct": dict(r.kpis["static_error_pct"])})}
+                 for r in results],
+    }
+
+
+def jsonable(obj: Any) -> Any:
+    """obj with NaN and inf as None and numpy scalars as Python ones (strict JSON)."""
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, Mapping):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [jsonable(v) for v in obj]
+    return obj
+
+
+def source_revision(root: str | os.PathLike | None = None) -> dict[str, Any]:
+    """The git commit of the source tree and its uncommitted files under src/ and
+    config/ (what a result was made with); {} outside a git checkout."""
+    import subprocess
+    from pathlib import Path
+
+    where = Path(__file__).resolve().parent if root is None else Path(root)
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], cwd=where, capture_output=True, text=True,
+                              check=True, timeout=10).stdout
+
+    try:
+        commit = git("rev-parse", "HEAD").strip()
+        top = git("rev-parse", "--show-toplevel").strip()
+        dirty = [line[3:] for line in git("-C", top, "status", "--porcelain", "--",
+                                          "src", "config").splitlines()
+                 if line and not line.startswith("??")]
+    except (OSError, subprocess.SubprocessError):
+        return {}
+    return {"commit": commit, "uncommitted": dirty}

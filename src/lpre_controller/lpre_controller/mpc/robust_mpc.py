@@ -1,0 +1,232 @@
+"""The robust quasi-infinite-horizon linear MPC with integral action (seed paper Sec. 3.2).
+
+    mpc = build_mpc(build_fs(), MPCSettings())
+    mpc.reset(x_r, u_r, u_prev)
+    u, status = mpc.step(x, t)        # every dt_s = 10 ms
+
+At `reset` the model is linearised at the reference and discretised (ZOH),
+the terminal ingredients (K, P, alpha_P) and the disturbance scenarios are
+computed and the condensed QP is set up. At each `step` the measured
+deviation x - x_r and the carried integral state z_0 enter the problem, the
+configured solver path (`SolverPath`, a registry, not an if-chain) solves it,
+the first move u_1 is returned as u_r + du_1, and the measured tracking error
+is integrated: z_0 <- z_0 + dt K_I x_z.
+
+With `offset_free` (offset_free.py) a filtered constant-disturbance estimate
+gives each step a steady-state target (dx_s, du_s) at which the tracked
+quantities are at their references on the disturbed model; the QP then
+regulates x - x_r - dx_s and u - u_r - du_s (a change of variables: costs,
+z dynamics and terminal set unchanged, bounds shifted), the command is
+u_r + du_s + first move, and the integral state integrates C_z (dx - dx_s).
+The DAQP path falls back to the
+IPOPT path when DAQP fails or its cutting planes do not meet the terminal
+ellipsoids within `max_cuts` rounds; a failure of the IPOPT path holds the
+previous command and says so in the status.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from lpre_controller.baselines.base import setpoint_rows
+from lpre_controller.errors import ControllerError
+from lpre_controller.linear import check_vector, linearise
+from lpre_controller.mpc.constraints import input_limits, measured_violation, state_rows
+from lpre_controller.mpc.offset_free import OffsetFreeEstimator, TargetShift
+from lpre_controller.mpc.problem import MPCProblem, build_problem
+from lpre_controller.mpc.solution import MPCSolution
+from lpre_controller.mpc.solvers.daqp_solver import FastSolver
+from lpre_controller.mpc.solvers.ipopt_solver import ReferenceSolver
+from lpre_controller.protocol import ControllerStatus, StatusCode, split_reference
+from lpre_controller.settings import N_U, N_X, MPCSettings, SolverPath
+
+__all__ = ["MPCController", "build_mpc"]
+
+
+class MPCController:
+    """Robust linear MPC on the linearisation of `model` (an NLSS, e.g. f_s)."""
+
+    def __init__(self, model: Any, settings: MPCSettings | None = None,
+                 limits: Any | None = None) -> None:
+        from lpre_plant.model.limits import nominal_limits
+
+        self.model = model
+        self.settings = MPCSettings() if settings is None else settings
+        if not isinstance(self.settings, MPCSettings):
+            raise ControllerError(f"settings: expected MPCSettings, got "
+                                  f"{type(self.settings).__name__}")
+        self.limits = nominal_limits() if limits is None else limits
+        self.rows = state_rows(self.limits, model.scaling)
+        self.inputs = input_limits(self.limits)
+        self._reference: ReferenceSolver | None = None
+        self._fast: FastSolver | None = None
+        self.problem: MPCProblem | None = None
+        self._z = np.zeros(self.settings.n_z)
+        self._u_prev = np.ones(N_U)
+        self.last_solution: MPCSolution | None = None
+        self._estimator: OffsetFreeEstimator | None = None
+        self.last_target: TargetShift | None = None
+        self._paths: dict[SolverPath, Callable[[np.ndarray, np.ndarray, np.ndarray,
+                                                TargetShift | None], MPCSolution]] = {
+            SolverPath.DAQP: self._solve_fast,
+            SolverPath.IPOPT: self._solve_reference,
+        }
+
+    # -- reference ------------------------------------------------------------------
+    def reset(self, x_r: Any, u_r: Any, u_prev: Any | None = None,
+              z0: Any | None = None, keep_disturbance: bool = False) -> None:
+        """Linearise at (x_r, u_r), rebuild the problem, zero the integral state.
+
+        u_prev: the command in force (default u_r); it is clipped to the section
+        bounds, since the first move is limited to u_prev +- rate dt. The
+        offset-free disturbance estimate restarts at zero unless
+        keep_disturbance (`set_reference`).
+        """
+        lin = linearise(self.model, x_r, u_r, self.settings.dt_s)
+        self.problem = build_problem(lin, self.settings, self.rows, self.inputs,
+                                     self.model.scaling)
+        self._fast = FastSolver(self.problem)
+        u_p = lin.u_r if u_prev is None else check_vector("u_prev", u_prev, N_U)
+        self._u_prev = np.clip(u_p, self.inputs.u_min, self.inputs.u_max)
+        n_z = self.settings.n_z
+        self._z = np.zeros(n_z) if z0 is None else check_vector("z0", z0, n_z)
+        self.last_solution = None
+        self.last_target = None
+        if self.settings.offset_free:
+            c_y = setpoint_rows(self.model.scaling, lin.x_r)
+            old = self._estimator if keep_disturbance else None
+            if old is None:
+                st = self.settings
+                self._estimator = OffsetFreeEstimator(
+                    lin, c_y, st.offset_free_gain, st.offset_free_max_shift,
+                    st.offset_free_gate, self.inputs.u_min, self.inputs.u_max,
+                    max(1, round(st.offset_free_gate_s / st.dt_s)))
+            else:
+                self._estimator = old.rebase(lin, c_y, self.inputs.u_min, self.inputs.u_max)
+        else:
+            self._estimator = None
+
+    def set_reference(self, reference: Any, u_prev: Any | None = None) -> None:
+        """`reset` from a 17-element reference (x_r, u_r), keeping the command in force.
+
+        The integral state restarts at zero: it carried the offset of the old
+        linearisation, which does not apply at the new one. The offset-free
+        disturbance estimate is kept: it stands for the plant/model mismatch,
+        a smooth function of the operating point, so the old value is a better
+        start than zero (which would bring back the full offset for ~1/beta
+        steps); the filter then moves it to the new point's value."""
+        x_r, u_r = split_reference(reference)
+        self.reset(x_r, u_r, self._u_prev if u_prev is None else u_prev,
+                   keep_disturbance=True)
+
+    @property
+    def integral_state(self) -> np.ndarray:
+        return self._z.copy()
+
+    @property
+    def u_prev(self) -> np.ndarray:
+        return self._u_prev.copy()
+
+    @property
+    def disturbance_estimate(self) -> np.ndarray:
+        """The filtered disturbance d (zeros without `offset_free`)."""
+        return np.zeros(N_X) if self._estimator is None else self._estimator.d.copy()
+
+    # -- solving --------------------------------------------------------------------
+    def _require_problem(self) -> MPCProblem:
+        if self.problem is None:
+            raise ControllerError("MPC has no reference: call reset(x_r, u_r) first")
+        return self.problem
+
+    def reference_solver(self) -> ReferenceSolver:
+        """The IPOPT path's NLP, built on first use (once per settings and limits)."""
+        if self._reference is None:
+            self._reference = ReferenceSolver(self.settings, self.rows)
+        return self._reference
+
+    def _solve_fast(self, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray,
+                    shift: TargetShift | None = None) -> MPCSolution:
+        if self._fast is None:
+            raise ControllerError("MPC has no reference: call reset(x_r, u_r) first")
+        sol = self._fast.solve(dx0, z0, u_prev, shift)
+        if not sol.success:
+            ref = self._solve_reference(dx0, z0, u_prev, shift)
+            return MPCSolution(u=ref.u, slack=ref.slack, term_slack=ref.term_slack,
+                               cost=ref.cost, iterations=sol.iterations + ref.iterations,
+                               success=ref.success, accurate=ref.accurate,
+                               status_text=ref.status_text, path="ipopt(fallback)",
+                               n_cuts=sol.n_cuts)
+        return sol
+
+    def _solve_reference(self, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray,
+                         shift: TargetShift | None = None) -> MPCSolution:
+        return self.reference_solver().solve(self._require_problem(), dx0, z0, u_prev,
+                                             shift)
+
+    def solve(self, x: Any, path: SolverPath | str | None = None, z0: Any | None = None,
+              u_prev: Any | None = None, shift: TargetShift | None = None) -> MPCSolution:
+        """Solve the MPC problem at the absolute state x without advancing the controller.
+
+        Defaults: the carried integral state and previous command, the configured
+        path, no target shift (the plain problem). With a shift the solver sees
+        x - x_r - dx_s and returns inputs du - du_s.
+        """
+        problem = self._require_problem()
+        xv = check_vector("x", x, N_X)
+        zv = self._z if z0 is None else check_vector("z0", z0, self.settings.n_z)
+        up = self._u_prev if u_prev is None else np.clip(
+            check_vector("u_prev", u_prev, N_U), self.inputs.u_min, self.inputs.u_max)
+        chosen = self.settings.solver if path is None else SolverPath(path)
+        dx0 = xv - problem.lin.x_r
+        if shift is not None:
+            dx0 = dx0 - shift.dx_s
+        return self._paths[chosen](dx0, zv, up, shift)
+
+    def step(self, x: Any, t: float) -> tuple[np.ndarray, ControllerStatus]:
+        """One 10 ms control step: measured state in, valve sections out (Sec. 3.2)."""
+        t0 = time.perf_counter()
+        problem = self._require_problem()
+        xv = check_vector("x", x, N_X)
+        dx0 = xv - problem.lin.x_r
+        shift = None if self._estimator is None else self._estimator.update(xv)
+        dx_q = dx0 if shift is None else dx0 - shift.dx_s  # what the QP regulates
+        sol = self._paths[self.settings.solver](dx_q, self._z, self._u_prev, shift)
+        if sol.success:
+            u = problem.lin.u_r + sol.first_move
+            if shift is not None:
+                u = u + shift.du_s
+            code = StatusCode.OK if sol.accurate else StatusCode.INACCURATE
+        else:
+            u = self._u_prev.copy()
+            code = StatusCode.FAILED
+        lo, hi = self.inputs.first_move_bounds(self._u_prev, self.settings.dt_s)
+        u = np.clip(u, lo, hi)
+        self._z = self._z + self.settings.dt_s * np.asarray(self.settings.k_i_diag_1_s) \
+            * (problem.c_z @ dx_q)
+        if self._estimator is not None:
+            self._estimator.record_command(u)
+        self.last_target = shift
+        self._u_prev = u.copy()
+        self.last_solution = sol
+        elapsed_ms = (time.perf_counter() - t0) * 1e3
+        status = ControllerStatus(
+            t_s=float(t), solve_time_ms=elapsed_ms, status=code,
+            status_text=sol.status_text, cost=sol.cost if sol.success else float("nan"),
+            max_violation=measured_violation(self.rows, self.inputs, xv, u),
+            slack=sol.total_slack if sol.success else 0.0, iterations=sol.iterations,
+            solver_path=sol.path,
+        )
+        return u, status
+
+
+def build_mpc(model: Any, settings: MPCSettings | None = None, limits: Any | None = None,
+              x_r: Any | None = None, u_r: Any | None = None) -> MPCController:
+    """An MPC controller on `model`; reset at (x_r, u_r) when both are given
+    (default: the nominal equilibrium x = 1, u = 1)."""
+    mpc = MPCController(model, settings, limits)
+    mpc.reset(np.ones(N_X) if x_r is None else x_r, np.ones(N_U) if u_r is None else u_r)
+    return mpc

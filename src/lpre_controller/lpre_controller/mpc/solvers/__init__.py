@@ -1,0 +1,1 @@
+"""The MPC's solver paths: the exact condensed QP with DAQP, the paper's NLP with IPOPT."""

@@ -1,0 +1,349 @@
+"""The topic contract of the bench: vector names, topic names, QoS, pack/unpack.
+
+Every vector topic carries a ``std_msgs/Float64MultiArray`` whose ``data[0]``
+is the simulation time in seconds and whose remaining elements are the
+vector, in the order of the name tuples below (the seed paper's order, see
+DESIGN.md). ``layout.dim[0].label`` spells the element names,
+``"t," + ",".join(names)``, and ``size`` = ``stride`` = ``len(data)``.
+
+This module imports no rclpy at module level, so the libraries, scripts and
+tests can use it without a ROS context; `QosSpec.to_rclpy` imports rclpy only
+when a node asks for a profile.
+"""
+
+from __future__ import annotations
+
+import array
+import enum
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import TYPE_CHECKING
+
+import numpy as np
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from lpre_plant.errors import MessageError
+from lpre_plant.model.scaling import SECTION_NAMES as _MODEL_SECTION_NAMES
+from lpre_plant.model.scaling import STATE_NAMES as _MODEL_STATE_NAMES
+
+if TYPE_CHECKING:
+    from rclpy.qos import QoSProfile
+
+__all__ = [
+    "ANGLE_NAMES",
+    "CLOCK_QOS",
+    "CONTROLLER_STATUS_NAMES",
+    "DATA_QOS",
+    "LATCHED_QOS",
+    "OUTPUT_NAMES",
+    "REFERENCE_NAMES",
+    "SECTION_NAMES",
+    "SETPOINT_NAMES",
+    "STATE_NAMES",
+    "TOPIC_ANGLES",
+    "TOPIC_ANGLES_CMD",
+    "TOPIC_CLOCK",
+    "TOPIC_CONTROLLER_STATUS",
+    "TOPIC_OUTPUTS",
+    "TOPIC_REFERENCE",
+    "TOPIC_SECTIONS_CMD",
+    "TOPIC_SETPOINT",
+    "TOPIC_STATE",
+    "VECTOR_TOPICS",
+    "ControllerStatusCode",
+    "QosSpec",
+    "VectorTopic",
+    "label_for",
+    "pack",
+    "qos_for",
+    "unpack",
+]
+
+# --- vectors -----------------------------------------------------------------
+
+#: x, non-dimensional by the nominal equilibrium.
+# The state and section orders are the model's (scaling.py, the seed paper's order).
+STATE_NAMES: tuple[str, ...] = _MODEL_STATE_NAMES
+
+SECTION_NAMES: tuple[str, ...] = _MODEL_SECTION_NAMES
+
+#: alpha, valve angles in rad, same valve order as SECTION_NAMES.
+ANGLE_NAMES: tuple[str, ...] = tuple("alpha_" + name[2:] for name in SECTION_NAMES)
+
+#: Setpoint: chamber pressure (non-dim) and the three mixture ratios.
+SETPOINT_NAMES: tuple[str, ...] = ("p_CC_r", "MR_PI_r", "MR_CC_r", "MR_GG_r")
+
+#: Reference: the equilibrium state x_r followed by its valve sections u_r.
+REFERENCE_NAMES: tuple[str, ...] = STATE_NAMES + SECTION_NAMES
+
+#: Dimensional values for monitoring, published by the plant on /lpre/outputs.
+#: thrust_kN is a vacuum-thrust estimate; T_GG_K the gas-generator (turbine
+#: inlet) temperature; the flows are total propellant flows.
+OUTPUT_NAMES: tuple[str, ...] = (
+    "p_CC_bar",
+    "p_GG_bar",
+    "MR_CC",
+    "MR_GG",
+    "MR_PI",
+    "omega_H_rpm",
+    "omega_O_rpm",
+    "thrust_kN",
+    "mdot_total_kg_s",
+    "mdot_LOX_kg_s",
+    "mdot_LH2_kg_s",
+    "T_GG_K",
+)
+
+#: Controller diagnostics, one message per controller step. ``status`` holds a
+#: ControllerStatusCode; ``deadline_miss`` is 1.0 when the step came too late
+#: (real-time mode), else 0.0.
+CONTROLLER_STATUS_NAMES: tuple[str, ...] = (
+    "solve_time_ms",
+    "status",
+    "cost",
+    "max_violation",
+    "slack",
+    "iterations",
+    "deadline_miss",
+)
+
+
+class ControllerStatusCode(enum.IntEnum):
+    """Values of the ``status`` element of /lpre/controller_status."""
+
+    OK = 0  # solved (or a controller without a solver, e.g. PID)
+    SUBOPTIMAL = 1  # stopped early (iteration or time limit); a usable command was sent
+    INFEASIBLE = 2  # solver reported infeasibility; fallback command sent
+    FAILED = 3  # solver error; fallback command sent
+
+
+def label_for(names: Sequence[str]) -> str:
+    """The ``layout.dim[0].label`` of a vector with these element names."""
+    return "t," + ",".join(names)
+
+
+# --- topics and QoS -----------------------------------------------------------
+
+TOPIC_CLOCK = "/clock"
+TOPIC_SETPOINT = "/lpre/setpoint"
+TOPIC_REFERENCE = "/lpre/reference"
+TOPIC_STATE = "/lpre/state"
+TOPIC_OUTPUTS = "/lpre/outputs"
+TOPIC_SECTIONS_CMD = "/lpre/valve_sections_cmd"
+TOPIC_ANGLES_CMD = "/lpre/valve_angles_cmd"
+TOPIC_ANGLES = "/lpre/valve_angles"
+TOPIC_CONTROLLER_STATUS = "/lpre/controller_status"
+
+
+@dataclass(frozen=True)
+class QosSpec:
+    """A QoS profile as plain data: reliable, keep-last ``depth``, optionally latched."""
+
+    depth: int
+    transient_local: bool = False
+
+    def to_rclpy(self) -> QoSProfile:
+        """Build the rclpy profile (imports rclpy)."""
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        durability = (
+            DurabilityPolicy.TRANSIENT_LOCAL if self.transient_local else DurabilityPolicy.VOLATILE
+        )
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=self.depth,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=durability,
+        )
+
+
+#: Streams: reliable and deep enough to hold a whole continuous phase of ticks
+#: (1501 states), so a subscriber that stalls (a slow solve during a fast
+#: replay) loses nothing.
+DATA_QOS = QosSpec(depth=2000)
+#: /lpre/reference: latched, so a controller that starts late still gets it.
+LATCHED_QOS = QosSpec(depth=1, transient_local=True)
+#: /clock publisher; rclpy's own /clock subscription is best effort, depth 1,
+#: which a reliable publisher serves.
+CLOCK_QOS = QosSpec(depth=10)
+
+
+@dataclass(frozen=True)
+class VectorTopic:
+    """One Float64MultiArray topic: its element names, a short kind word, its QoS."""
+
+    topic: str
+    kind: str
+    names: tuple[str, ...]
+    qos: QosSpec
+
+    @property
+    def label(self) -> str:
+        return label_for(self.names)
+
+
+def _registry(entries: Iterable[VectorTopic]) -> Mapping[str, VectorTopic]:
+    return MappingProxyType({entry.topic: entry for entry in entries})
+
+
+#: Every vector topic of the graph, keyed by topic name.
+VECTOR_TOPICS: Mapping[str, VectorTopic] = _registry(
+    [
+        VectorTopic(TOPIC_SETPOINT, "setpoint", SETPOINT_NAMES, DATA_QOS),
+        VectorTopic(TOPIC_REFERENCE, "reference", REFERENCE_NAMES, LATCHED_QOS),
+        VectorTopic(TOPIC_STATE, "state", STATE_NAMES, DATA_QOS),
+        VectorTopic(TOPIC_OUTPUTS, "outputs", OUTPUT_NAMES, DATA_QOS),
+        VectorTopic(TOPIC_SECTIONS_CMD, "valve sections", SECTION_NAMES, DATA_QOS),
+        VectorTopic(TOPIC_ANGLES_CMD, "valve angle commands", ANGLE_NAMES, DATA_QOS),
+        VectorTopic(TOPIC_ANGLES, "valve angles", ANGLE_NAMES, DATA_QOS),
+        VectorTopic(
+            TOPIC_CONTROLLER_STATUS, "controller status", CONTROLLER_STATUS_NAMES, DATA_QOS
+        ),
+    ]
+)
+
+# Kind words for error messages when no topic is given (angle names: either angle topic).
+_KIND_BY_NAMES: Mapping[tuple[str, ...], str] = MappingProxyType(
+    {entry.names: entry.kind for entry in VECTOR_TOPICS.values()} | {ANGLE_NAMES: "valve angles"}
+)
+
+
+def qos_for(topic: str) -> QosSpec:
+    """The QoS of a topic of the graph (``/clock`` included)."""
+    if topic == TOPIC_CLOCK:
+        return CLOCK_QOS
+    try:
+        return VECTOR_TOPICS[topic].qos
+    except KeyError:
+        known = ", ".join([TOPIC_CLOCK, *VECTOR_TOPICS])
+        raise KeyError(f"unknown topic {topic!r}; known topics: {known}") from None
+
+
+# --- pack / unpack --------------------------------------------------------------
+
+
+def _describe(names: tuple[str, ...], topic: str | None) -> str:
+    if topic in VECTOR_TOPICS:
+        kind = VECTOR_TOPICS[topic].kind
+    else:
+        kind = _KIND_BY_NAMES.get(names, "values")
+    where = f" on {topic}" if topic else ""
+    return f"{1 + len(names)} elements (t + {len(names)} {kind}){where}"
+
+
+def _check_names(names: Sequence[str]) -> tuple[str, ...]:
+    if isinstance(names, str):
+        raise MessageError(f"names must be a sequence of element names, got the string {names!r}")
+    names = tuple(names)
+    if not names:
+        raise MessageError("names must not be empty")
+    for name in names:
+        if not isinstance(name, str) or not name or "," in name or name != name.strip():
+            raise MessageError(
+                f"element names must be non-empty strings without commas or "
+                f"surrounding spaces, got {name!r}"
+            )
+    return names
+
+
+def _non_finite(values: np.ndarray, names: tuple[str, ...]) -> str:
+    bad = np.flatnonzero(~np.isfinite(values))
+    return ", ".join(f"{names[i]}={float(values[i])!r}" for i in bad)
+
+
+def pack(
+    t: float, values: Sequence[float] | np.ndarray, names: Sequence[str]
+) -> Float64MultiArray:
+    """Build the message holding ``values`` (ordered as ``names``) at simulation time ``t`` [s].
+
+    Raises MessageError when the number of values does not match the names or
+    when ``t`` or a value is not finite, so nothing malformed is ever sent.
+    """
+    names = _check_names(names)
+    try:
+        vector = np.asarray(values, dtype=np.float64)
+        t = float(t)
+    except (TypeError, ValueError) as err:
+        raise MessageError(f"cannot pack {_describe(names, None)}: {err}") from err
+    if vector.shape != (len(names),):
+        raise MessageError(
+            f"expected a vector of {len(names)} values ({', '.join(names)}), "
+            f"got shape {vector.shape}"
+        )
+    if not math.isfinite(t):
+        raise MessageError(f"simulation time t must be finite, got {t!r}")
+    bad = _non_finite(vector, names)
+    if bad:
+        raise MessageError(f"refusing to pack non-finite values: {bad}")
+
+    data = array.array("d", [t])
+    data.frombytes(vector.tobytes())
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=label_for(names), size=len(data), stride=len(data))]
+    msg.layout.data_offset = 0
+    msg.data = data
+    return msg
+
+
+def unpack(
+    msg: Float64MultiArray, names: Sequence[str], *, topic: str | None = None
+) -> tuple[float, np.ndarray]:
+    """Check ``msg`` against ``names`` and return ``(t, vector)``.
+
+    ``t`` is the simulation time [s]; ``vector`` a fresh float64 array in the
+    order of ``names``. ``topic`` only makes the error messages say where the
+    message came from. Raises MessageError for a message of another type, a
+    missing or inconsistent layout, a wrong element count, wrong labels or a
+    non-finite value.
+    """
+    names = _check_names(names)
+    expected = _describe(names, topic)
+    where = f" on {topic}" if topic else ""
+    layout = getattr(msg, "layout", None)
+    raw = getattr(msg, "data", None)
+    if layout is None or raw is None:
+        raise MessageError(
+            f"expected a std_msgs/Float64MultiArray{where}, got {type(msg).__name__}"
+        )
+    if not layout.dim:
+        raise MessageError(
+            f"missing layout{where}: layout.dim is empty, expected one dimension "
+            f"labelled {label_for(names)!r}"
+        )
+    try:
+        data = np.array(raw, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise MessageError(f"data{where} is not a sequence of float64: {err}") from err
+    if data.shape != (1 + len(names),):
+        raise MessageError(f"expected {expected}, got {data.size}")
+    dim = layout.dim[0]
+    if len(layout.dim) != 1 or layout.data_offset != 0:
+        raise MessageError(
+            f"expected one layout dimension with data_offset 0{where}, got "
+            f"{len(layout.dim)} dimensions and data_offset {layout.data_offset}"
+        )
+    if dim.size != data.size or dim.stride != data.size:
+        raise MessageError(
+            f"layout{where} says size {dim.size}, stride {dim.stride}; "
+            f"expected both = {data.size} (len(data))"
+        )
+    if dim.label != label_for(names):
+        raise MessageError(_label_mismatch(dim.label, names, where))
+    bad = _non_finite(data, ("t", *names))
+    if bad:
+        raise MessageError(f"non-finite values{where}: {bad}")
+    return float(data[0]), data[1:]
+
+
+def _label_mismatch(label: str, names: tuple[str, ...], where: str) -> str:
+    got = label.split(",")
+    want = ["t", *names]
+    for index, (g, w) in enumerate(zip(got, want, strict=False)):
+        if g != w:
+            first = f"element {index} is {g!r}, expected {w!r}"
+            break
+    else:
+        first = f"{len(got)} labels for {len(want)} elements"
+    return f"wrong labels{where}: {first} (expected {label_for(names)!r}, got {label!r})"

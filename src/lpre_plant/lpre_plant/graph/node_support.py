@@ -1,0 +1,195 @@
+"""What every node of the graph shares: checked vector inputs, publishing, the
+clock watchdog and the run-time parameters (rclpy; the only ROS-facing helper).
+
+Nodes stay thin: they declare parameters, turn them into the library's
+settings, and translate topics with `VectorInput` / `publish_vector`.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Collection, Sequence
+from pathlib import Path
+
+import numpy as np
+import rclpy
+import rclpy.clock
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64MultiArray
+
+from lpre_plant.errors import MessageError
+from lpre_plant.graph import contract as itf
+from lpre_plant.graph.input_pump import InputPump
+from lpre_plant.model.run_config import RunConfig
+
+__all__ = ["VectorInput", "publish_vector", "declare_run_config", "ClockWatchdog",
+           "vector_publisher", "WhenMatched", "declare_extra_subscribers", "spin_until",
+           "run_node"]
+
+
+class VectorInput:
+    """A checked subscription: unpacks, rejects malformed messages with a logged
+    error (counted in `rejected`), keeps the last good value, calls on_value."""
+
+    def __init__(self, node: Node, topic: str,
+                 on_value: Callable[[float, np.ndarray], None] | None = None,
+                 latest_only: bool = False) -> None:
+        """latest_only: keep only the newest message in the reader's queue
+        (depth 1), for a node that samples its input on its own clock."""
+        self.node, self.topic = node, topic
+        self.names = itf.VECTOR_TOPICS[topic].names
+        self.on_value = on_value
+        self.t: float | None = None
+        self.value: np.ndarray | None = None
+        self.received = 0
+        self.rejected = 0
+        qos = itf.qos_for(topic).to_rclpy()
+        if latest_only:
+            qos.depth = 1
+        self.sub = node.create_subscription(Float64MultiArray, topic, self.on_message, qos)
+
+    def on_message(self, msg: Float64MultiArray) -> None:
+        try:
+            t, v = itf.unpack(msg, self.names, topic=self.topic)
+        except MessageError as err:
+            self.rejected += 1
+            self.node.get_logger().error(f"dropped a message on {self.topic} "
+                                         f"({self.rejected} so far): {err}")
+            return
+        self.t, self.value = t, v
+        self.received += 1
+        if self.on_value is not None:
+            self.on_value(t, v)
+
+
+class WhenMatched:
+    """Calls `then()` once every (publisher, n) has at least n matched subscriptions.
+
+    The graph gets ready from the plant backwards: a node subscribes to its
+    input only after its outputs are heard (by the next node, and by the
+    recorder when one runs: parameter `extra_subscribers`), so once the plant
+    sees the controller listening to /lpre/state, every hop down to the plant
+    is matched and no message of the first tick can be lost.
+    """
+
+    def __init__(self, node: Node, wants: Sequence[tuple[object, int]],
+                 then: Callable[[], None], period_s: float = 0.05) -> None:
+        self.wants, self.then, self.done = list(wants), then, False
+        self.timer = node.create_timer(period_s, self._check, clock=rclpy.clock.Clock())
+
+    def _check(self) -> None:
+        if not self.done and all(p.get_subscription_count() >= n for p, n in self.wants):
+            self.done = True
+            self.timer.cancel()
+            self.then()
+
+
+def declare_extra_subscribers(node: Node) -> int:
+    """Listeners of every output besides the next node (1 when the recorder runs)."""
+    return int(node.declare_parameter("extra_subscribers", 0).value)
+
+
+def vector_publisher(node: Node, topic: str):
+    return node.create_publisher(Float64MultiArray, topic, itf.qos_for(topic).to_rclpy())
+
+
+def publish_vector(pub, t: float, values: Sequence[float] | np.ndarray, topic: str) -> None:
+    pub.publish(itf.pack(t, values, itf.VECTOR_TOPICS[topic].names))
+
+
+def declare_run_config(node: Node) -> RunConfig:
+    """Declare seed, start_sections, t_start_s, t_end_s, tick_s, control_period_s;
+    return the RunConfig. start_sections (5 doubles) is where the start sequence
+    ramps the valves; unset, the nominal sections."""
+    d = RunConfig()
+    seed = node.declare_parameter("seed", d.seed).value
+    start = node.declare_parameter("start_sections", Parameter.Type.DOUBLE_ARRAY).value
+    t0 = node.declare_parameter("t_start_s", d.t_start_s).value
+    t1 = node.declare_parameter("t_end_s", d.t_end_s).value
+    tick = node.declare_parameter("tick_s", d.tick_s).value
+    per = node.declare_parameter("control_period_s", d.control_period_s).value
+    return RunConfig(seed=int(seed), t_start_s=float(t0), t_end_s=float(t1), tick_s=float(tick),
+                     control_period_s=float(per),
+                     start_sections=None if start is None else tuple(start))
+
+
+class ClockWatchdog:
+    """Tells a node when the plant is gone, so it can stop cleanly.
+
+    It does not listen to /clock (a callback per tick in every process would
+    cost the lockstep graph its speed): a wall-clock timer checks the graph.
+    `stalled()` is true once somebody has published /clock and nobody has
+    for timeout_s. A node killed outright stays in the graph until DDS notices
+    (its lease); the launcher stops the graph at once in that case.
+    """
+
+    def __init__(self, node: Node, timeout_s: float, period_s: float = 0.1) -> None:
+        self.node = node
+        self.timeout_s = timeout_s
+        self.seen = False
+        self.gone_since: float | None = None
+        node.create_timer(period_s, self._on_check, clock=rclpy.clock.Clock())
+
+    def _on_check(self) -> None:
+        if self.node.count_publishers(itf.TOPIC_CLOCK) > 0:
+            self.seen, self.gone_since = True, None
+        elif self.seen and self.gone_since is None:
+            self.gone_since = time.monotonic()
+
+    def stalled(self) -> bool:
+        return self.gone_since is not None and time.monotonic() - self.gone_since > self.timeout_s
+
+
+def spin_until(node: Node, stopped: Callable[[], bool],
+               pumped_topics: Collection[str] | None = None, timeout_s: float = 0.1,
+               after: Callable[[], None] | None = None) -> None:
+    """Serve `node` until rclpy shuts down or `stopped()` is true.
+
+    pumped_topics: its subscriptions on these topics (the per-tick ones) are
+    served by an `InputPump`, the rest by the executor; None: all by the
+    executor. after: called after each take of pumped messages.
+    """
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    if pumped_topics is None:
+        while rclpy.ok() and not stopped():
+            executor.spin_once(timeout_sec=timeout_s)
+        return
+    pump = InputPump(node, executor, pumped_topics)
+    while rclpy.ok() and not stopped():
+        if pump.spin_once(timeout_s) and after is not None:
+            after()
+
+
+def run_node(make: Callable[[], Node], serve: Callable[[Node], None], args=None,
+             bad_input: tuple[type[Exception], ...] = (),
+             on_stop: Callable[[Node], None] | None = None) -> None:
+    """The `main` of a node process: init, build with `make`, `serve`, clean up, exit 0.
+
+    Ctrl-C / SIGINT ends it cleanly; an exception of `bad_input` raised while
+    building (a bad parameter) is printed as one line and exits 2; `on_stop`
+    runs before the node is destroyed (printed reports: after a SIGINT the ROS
+    context may already be shut down, so logging is not safe there).
+    """
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = make()
+        except bad_input as err:
+            print(f"{Path(sys.argv[0]).stem}: {err}", file=sys.stderr, flush=True)
+            sys.exit(2)
+        serve(node)
+    except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C / SIGINT
+        pass
+    finally:
+        if node is not None:
+            if on_stop is not None:
+                on_stop(node)
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    sys.exit(0)

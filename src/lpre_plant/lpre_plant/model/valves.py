@@ -1,0 +1,216 @@
+"""Valve characteristics: angle to section and its exact inverse (the conversion block).
+
+Each control valve has a static, monotone map from its angle alpha [rad] to
+its non-dimensional section u = A / A_nominal (seed paper Sec. 3; forms from
+`shared/reference/engine-data.md`):
+
+* VCH, VCO (main valves): butterfly, A/A_max = 1 - cos(alpha), alpha in [0, pi/2].
+* VGH, VGO (GG valves): full-bore ball valve, the overlap of two equal circles
+  whose centre distance is 2 r cos(phi), phi = (pi/2) alpha/alpha_max:
+  A/A_max = (2 phi - sin 2 phi) / pi.
+* VGC (LOX-turbine hot-gas valve): A/A_max ~ x^0.8 with x = alpha/alpha_max,
+  regularised at x = 0 so its slope is finite.
+
+`section()` accepts floats, numpy arrays or CasADi symbols (the plant uses it
+symbolically); `angle()` is its exact inverse on numpy input (closed forms for
+butterfly and hot-gas valve, bisection to machine precision for the ball).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from lpre_plant.errors import ModelError
+from lpre_plant.model.scaling import VALVES
+
+__all__ = [
+    "ValveSpec",
+    "VALVE_SPECS",
+    "valve_specs",
+    "section",
+    "angle",
+    "sections_from_angles",
+    "angles_from_sections",
+    "section_max",
+    "section_rate_max",
+    "nominal_angles",
+]
+
+_HOT_GAS_EXPONENT = 0.8  # engine-data.md: hot-gas valve A ~ x^0.8
+_HOT_GAS_EPS = 1e-3  # regularisation of x^0.8 at x = 0 [-]
+
+
+@dataclass(frozen=True)
+class ValveSpec:
+    """One control valve: its characteristic type, stroke and nominal opening."""
+
+    name: str
+    kind: str  # "butterfly" | "ball" | "hot_gas"
+    alpha_max_rad: float  # full opening angle
+    alpha_nominal_rad: float  # angle giving the nominal section (u = 1)
+    stroke_time_s: float  # full stroke at the rate limit (engine-data: 0.3-1 s)
+
+    def __post_init__(self) -> None:
+        if self.kind not in _OPENING:
+            raise ModelError(f"valve {self.name}: unknown kind {self.kind!r}, expected one of "
+                             f"{sorted(_OPENING)}")
+        if not 0.0 < self.alpha_nominal_rad < self.alpha_max_rad:
+            raise ModelError(f"valve {self.name}: nominal angle must lie in (0, alpha_max)")
+        if self.stroke_time_s <= 0.0:
+            raise ModelError(f"valve {self.name}: stroke time must be > 0")
+
+    def opening(self, alpha):
+        """A / A_max for angle alpha (numbers or CasADi symbols)."""
+        return _OPENING[self.kind](alpha / self.alpha_max_rad)
+
+    @property
+    def u_max(self) -> float:
+        """Non-dimensional section at full opening (A_max / A_nominal)."""
+        return 1.0 / float(self.opening(self.alpha_nominal_rad))
+
+    @property
+    def alpha_rate_max_rad_s(self) -> float:
+        return self.alpha_max_rad / self.stroke_time_s
+
+    @property
+    def u_rate_max_per_s(self) -> float:
+        """Maximum sectional velocity used as a constraint: full range per stroke time."""
+        return self.u_max / self.stroke_time_s
+
+
+def _butterfly(x):
+    return 1.0 - ca.cos(0.5 * math.pi * x)
+
+
+def _ball(x):
+    phi = 0.5 * math.pi * x
+    return (2.0 * phi - ca.sin(2.0 * phi)) / math.pi
+
+
+def _hot_gas(x):
+    e = _HOT_GAS_EPS
+    k = _HOT_GAS_EXPONENT
+    return ((x + e) ** k - e**k) / ((1.0 + e) ** k - e**k)
+
+
+_OPENING = {"butterfly": _butterfly, "ball": _ball, "hot_gas": _hot_gas}
+
+# Nominal openings [est]: main valves at 50 deg of 90, so that opening them
+# (u up to 2.8) lowers the feed losses enough for the turbopumps to reach
+# p_CC = 1.2 at the fixed mixture ratios (docs/model.md, "throttling"); GG ball
+# valves at 70 % and VGC at 60 % of stroke. Stroke 0.5 s, inside the
+# 0.3-1 s of engine-data.md.
+VALVE_SPECS: tuple[ValveSpec, ...] = (
+    ValveSpec("VCH", "butterfly", math.pi / 2, math.radians(50.0), 0.5),
+    ValveSpec("VCO", "butterfly", math.pi / 2, math.radians(50.0), 0.5),
+    ValveSpec("VGH", "ball", math.pi / 2, 0.7 * math.pi / 2, 0.5),
+    ValveSpec("VGO", "ball", math.pi / 2, 0.7 * math.pi / 2, 0.5),
+    ValveSpec("VGC", "hot_gas", math.pi / 2, 0.6 * math.pi / 2, 0.5),
+)
+if tuple(v.name for v in VALVE_SPECS) != VALVES:
+    raise ModelError("VALVE_SPECS must follow the section order of scaling.VALVES")
+
+
+def valve_specs() -> tuple[ValveSpec, ...]:
+    return VALVE_SPECS
+
+
+def section(spec: ValveSpec, alpha):
+    """Non-dimensional section u of one valve at angle alpha."""
+    return spec.opening(alpha) * spec.u_max
+
+
+def _invert_opening(spec: ValveSpec, a: np.ndarray) -> np.ndarray:
+    """x in [0, 1] with opening(x * alpha_max) = a, a in [0, 1]."""
+    if spec.kind == "butterfly":
+        return np.arccos(1.0 - a) / (0.5 * math.pi)
+    if spec.kind == "hot_gas":
+        e, k = _HOT_GAS_EPS, _HOT_GAS_EXPONENT
+        return (a * ((1.0 + e) ** k - e**k) + e**k) ** (1.0 / k) - e
+    # Ball: f(x) = x - sin(pi x)/pi = a. f is increasing and convex on [0, 1]
+    # (f' = 1 - cos(pi x) >= 0, f'' = pi sin(pi x) >= 0), so Newton's method
+    # started at x = 1 (f(1) = 1 >= a) falls monotonically onto the root: no
+    # bracketing needed. Near a = 0 the root is triple and convergence only
+    # linear, hence the iteration cap; a few steps suffice at working openings
+    # (this replaced 60 bisections: the conversion node runs it every 10 ms).
+    # Both f and f' lose their digits to cancellation at small x: f' is
+    # written 2 sin^2(pi x / 2), and f below x = 0.05 by its Taylor series to
+    # x^9 (the next term is below 1e-13 of f there).
+    x = np.where(a > 0.0, 1.0, 0.0)
+    for _ in range(200):
+        px = math.pi * x
+        series = px**3 / 6.0 * (1.0 - px**2 / 20.0 * (1.0 - px**2 / 42.0 * (1.0 - px**2 / 72.0)))
+        f = np.where(x < 0.05, series / math.pi, x - np.sin(px) / math.pi) - a
+        slope = 2.0 * np.sin(0.5 * px) ** 2
+        step = np.where(slope > 0.0, f / np.where(slope > 0.0, slope, 1.0), 0.0)
+        x = np.maximum(x - step, 0.0)
+        if np.all(np.abs(step) <= 1e-15 * np.maximum(x, 1e-300)):
+            break
+    return x
+
+
+def angle(spec: ValveSpec, u) -> np.ndarray:
+    """Angle [rad] giving the non-dimensional section u (exact inverse of `section`).
+
+    Raises ModelError for sections outside [0, u_max] or non-finite ones; the
+    caller clamps beforehand when it wants saturation.
+    """
+    u = np.asarray(u, dtype=float)
+    if not np.all(np.isfinite(u)):
+        raise ModelError(f"valve {spec.name}: section must be finite, got {u}")
+    tol = 1e-12
+    if np.any(u < -tol) or np.any(u > spec.u_max + tol):
+        raise ModelError(
+            f"valve {spec.name}: section {np.ravel(u)} outside 0..{spec.u_max:.4f}"
+        )
+    a = np.clip(u / spec.u_max, 0.0, 1.0)
+    return _invert_opening(spec, a) * spec.alpha_max_rad
+
+
+def sections_from_angles(alpha) -> np.ndarray:
+    """The 5 non-dimensional sections from the 5 angles (numpy)."""
+    alpha = np.asarray(alpha, dtype=float)
+    if alpha.shape[-1] != len(VALVE_SPECS):
+        raise ModelError(f"expected {len(VALVE_SPECS)} valve angles, got {alpha.shape[-1]}")
+    return np.stack(
+        [
+            np.asarray(section(s, alpha[..., i]), dtype=float).reshape(alpha[..., i].shape)
+            for i, s in enumerate(VALVE_SPECS)
+        ],
+        axis=-1,
+    )
+
+
+def angles_from_sections(u, clamp: bool = False) -> np.ndarray:
+    """The 5 angles from the 5 non-dimensional sections (numpy).
+
+    With clamp=True sections are first saturated to [0, u_max] (the
+    conversion node does this and reports it); otherwise out-of-range raises.
+    """
+    u = np.asarray(u, dtype=float)
+    if u.shape[-1] != len(VALVE_SPECS):
+        raise ModelError(f"expected {len(VALVE_SPECS)} valve sections, got {u.shape[-1]}")
+    if clamp:
+        if not np.all(np.isfinite(u)):
+            raise ModelError("valve sections must be finite")
+        u = np.clip(u, 0.0, section_max())
+    return np.stack([angle(s, u[..., i]) for i, s in enumerate(VALVE_SPECS)], axis=-1)
+
+
+def section_max() -> np.ndarray:
+    """Upper section bounds u_max (5,), non-dimensional (full opening)."""
+    return np.array([s.u_max for s in VALVE_SPECS])
+
+
+def section_rate_max() -> np.ndarray:
+    """Maximum sectional velocities (5,) [1/s], the MPC's rate constraints."""
+    return np.array([s.u_rate_max_per_s for s in VALVE_SPECS])
+
+
+def nominal_angles() -> np.ndarray:
+    """Angles of the nominal sections u = 1 (5,) [rad]."""
+    return np.array([s.alpha_nominal_rad for s in VALVE_SPECS])
