@@ -2,7 +2,10 @@
 
 Markers (registered here; pytest runs with --strict-markers):
 - ``slow``: takes more than about 30 s;
-- ``ros``: starts ROS 2 processes or an rclpy context.
+- ``ros``: starts ROS 2 processes or an rclpy context;
+- ``e2e``: runs the whole SIL graph through scripts/run_sil.sh or scripts/sil.py.
+
+The inner loop is ``scripts/test.sh -m "not slow and not e2e"``; CI runs everything.
 
 ROS isolation: ``ros_env`` reserves a ROS_DOMAIN_ID with domain_coordinator
 (the reservation holds a local port, so parallel pytest processes never get
@@ -30,6 +33,9 @@ def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "slow: takes more than about 30 s")
     config.addinivalue_line(
         "markers", "ros: starts ROS 2 processes or an rclpy context (DDS middleware)"
+    )
+    config.addinivalue_line(
+        "markers", "e2e: runs the whole SIL graph end to end (scripts/run_sil.sh, sil.py)"
     )
 
 

@@ -1,7 +1,7 @@
 """Publisher and listener processes for the recording tests.
 
-    python tests/recording_peer.py pub --ticks N [--subscribers 1] [--exit-when-done]
-    python tests/recording_peer.py sub [--topics T ...]
+    python tests/helpers/recording_peer.py pub --ticks N [--subscribers 1] [--exit-when-done]
+    python tests/helpers/recording_peer.py sub [--topics T ...]
 
 ``pub`` publishes the latched /lpre/reference once at start, waits until its
 publishers of the ``--match`` topics (default: all but the reference) have

@@ -22,6 +22,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
+#: This folder: the helper processes the tests start by path.
+HELPERS = Path(__file__).resolve().parent
+
 __all__ = ["RosProcess", "make_ros_env", "start_python", "stop"]
 
 ROS_ENV_KEYS_DROPPED = ("ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS")

@@ -1,7 +1,7 @@
 """Test peer of lpre_plant.graph.input_pump: one process, a talker node and a pumped
 listener node; prints one JSON line with what the listener saw.
 
-python tests/pump_peer.py N
+python tests/helpers/pump_peer.py N
 """
 
 from __future__ import annotations

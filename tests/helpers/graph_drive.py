@@ -1,10 +1,10 @@
 """Test peer that plays the neighbours of one node and records its answers.
 
-python tests/graph_drive.py actuator OUT.json  - plays the plant (ticks) and the
+python tests/helpers/graph_drive.py actuator OUT.json  - plays the plant (ticks) and the
     conversion (a step angle command at t_start), records /lpre/valve_angles
-python tests/graph_drive.py conversion OUT.json - sends section commands,
+python tests/helpers/graph_drive.py conversion OUT.json - sends section commands,
     records the angle commands
-python tests/graph_drive.py plant OUT.json OPEN - plays the actuator: holds the
+python tests/helpers/graph_drive.py plant OUT.json OPEN - plays the actuator: holds the
     start angles, or opens VGH by OPEN rad at once; records /lpre/outputs
 """
 

@@ -1,7 +1,7 @@
 """Test peer of the SIL graph: publishes a reference (latched), records what the
 graph says, and writes it as JSON when the plant's clock stops.
 
-python tests/graph_probe.py OUT.json [--reference 17 numbers] [--seconds N]
+python tests/helpers/graph_probe.py OUT.json [--reference 17 numbers] [--seconds N]
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 The layout is checked with two readers that share no code with the writer:
 rosbags (the rosbag2 reader the report also can use) and the mcap library's
 summary. The ``ros`` tests start the recorder, the player and the peers of
-tests/recording_peer.py as processes on a private ROS domain.
+tests/helpers/recording_peer.py as processes on a private ROS domain.
 """
 
 from __future__ import annotations
@@ -21,13 +21,6 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import serialize_message
-from rosbags.highlevel import AnyReader
-from rosbags.typesys.msg import get_types_from_msg
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-
-from lpre_plant.errors import MessageError, RecordingError
-from lpre_plant.graph import contract as itf
-from lpre_plant.recording import bag
 from recording_peer import (
     REFERENCE_T_S,
     STREAM_TOPICS,
@@ -36,10 +29,17 @@ from recording_peer import (
     expected_values,
     tick_time,
 )
-from rosproc import stop
+from rosbags.highlevel import AnyReader
+from rosbags.typesys.msg import get_types_from_msg
+from rosproc import HELPERS, stop
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-REPO = Path(__file__).resolve().parent.parent
-PEER = Path(__file__).with_name("recording_peer.py")
+from lpre_plant.errors import MessageError, RecordingError
+from lpre_plant.graph import contract as itf
+from lpre_plant.recording import bag
+
+REPO = HELPERS.parent.parent
+PEER = HELPERS / "recording_peer.py"
 RECORD = REPO / "scripts" / "record.py"
 REPLAY = REPO / "scripts" / "replay.py"
 RECOVER = REPO / "scripts" / "bag_recover.py"

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rosproc import HELPERS
 
 from lpre_controller.bench.closed_loop import run_closed_loop
 from lpre_controller.registry import build_controller
@@ -17,7 +18,6 @@ from lpre_plant.model.run_config import RunConfig
 
 pytestmark = pytest.mark.ros
 
-HERE = Path(__file__).resolve().parent
 T_END = 1.62  # 120 ticks, 13 control steps: enough to cross several control ticks
 # Seed 5's graph starts towards other sections than u = 1 (RunConfig.start_sections):
 # plant, actuator and controller must each take the parameter for the runs to match.
@@ -34,7 +34,7 @@ def params(**kw) -> list[str]:
 def start_graph(start, env, tmp: Path, seed: int, controller: str = "mpc"):
     probe_out = tmp / f"probe_{seed}.json"
     ref = ["1.0"] * 17
-    probe = start([HERE / "graph_probe.py", probe_out, "--reference", *ref], env)
+    probe = start([HELPERS / "graph_probe.py", probe_out, "--reference", *ref], env)
     probe.wait_for_line(lambda s: "probe ready" in s, 30)
     run = dict(seed=seed, t_end_s=T_END)
     if START[seed] is not None:
@@ -107,7 +107,7 @@ def test_nodes_drop_malformed_messages_and_keep_running(ros_processes, ros_env, 
     """Wrong size, wrong labels and NaN on the conversion's input: logged, counted,
     nothing published for them, and a good message still goes through."""
     conv = ros_processes(["-m", "lpre_plant.conversion_node"], ros_env)
-    sender = ros_processes([HERE / "graph_bad_input.py", tmp_path / "bad.json"], ros_env)
+    sender = ros_processes([HELPERS / "graph_bad_input.py", tmp_path / "bad.json"], ros_env)
     assert wait_exit(sender, 60) == 0, sender.transcript()
     got = json.loads((tmp_path / "bad.json").read_text())
     assert got["answers"] == 1  # only the good message was converted
@@ -123,7 +123,7 @@ def test_actuator_follows_a_step_as_a_rate_limited_second_order_servo(
     from lpre_plant.model.servo import ServoParameters, ValveServo
 
     act = ros_processes(["-m", "lpre_plant.actuator_node"], ros_env)
-    drive = ros_processes([HERE / "graph_drive.py", "actuator", tmp_path / "a.json"], ros_env)
+    drive = ros_processes([HELPERS / "graph_drive.py", "actuator", tmp_path / "a.json"], ros_env)
     assert wait_exit(drive, 90) == 0, drive.transcript() + act.transcript()
     got = np.array(json.loads((tmp_path / "a.json").read_text()))
     assert got.shape == (400, 6)
@@ -143,7 +143,7 @@ def test_conversion_round_trip_over_topics(ros_processes, ros_env, tmp_path):
     from lpre_plant.model.valves import sections_from_angles
 
     ros_processes(["-m", "lpre_plant.conversion_node"], ros_env)
-    drive = ros_processes([HERE / "graph_drive.py", "conversion", tmp_path / "c.json"], ros_env)
+    drive = ros_processes([HELPERS / "graph_drive.py", "conversion", tmp_path / "c.json"], ros_env)
     assert wait_exit(drive, 60) == 0, drive.transcript()
     rows = json.loads((tmp_path / "c.json").read_text())
     sent = np.array([r[1:] for r in rows if r[0] == "sent"])
@@ -159,7 +159,7 @@ def test_plant_outputs_respond_to_the_valve_angles(ros_processes, ros_env, tmp_p
         env = ros_env if i == 0 else dict(ros_env)
         plant = ros_processes(["-m", "lpre_plant.plant_node", *params(
             t_end_s=1.8, ready_state_subscribers=1)], env)
-        drive = ros_processes([HERE / "graph_drive.py", "plant", tmp_path / f"p{i}.json",
+        drive = ros_processes([HELPERS / "graph_drive.py", "plant", tmp_path / f"p{i}.json",
                                str(open_rad)], env)
         assert wait_exit(plant, 90) == 0, plant.transcript()
         assert wait_exit(drive, 30) == 0, drive.transcript()

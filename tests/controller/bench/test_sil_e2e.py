@@ -14,10 +14,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rosproc import HELPERS
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.e2e]
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = HELPERS.parent.parent
 
 
 def test_run_sil_nominal_mpc_writes_recording_kpis_and_plots(ros_env, tmp_path):

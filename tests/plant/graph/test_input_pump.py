@@ -7,13 +7,13 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
+from rosproc import HELPERS
 
 pytestmark = pytest.mark.ros
 
-PEER = Path(__file__).with_name("pump_peer.py")
+PEER = HELPERS / "pump_peer.py"
 
 
 def test_pump_takes_every_message_in_order_and_serves_timers(ros_env):

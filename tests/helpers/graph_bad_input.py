@@ -1,5 +1,5 @@
 """Sends three malformed and one good section command to the conversion node and
-counts the angle commands it answers with. python tests/graph_bad_input.py OUT.json"""
+counts the angle commands it answers with. python tests/helpers/graph_bad_input.py OUT.json"""
 
 from __future__ import annotations
 

@@ -59,7 +59,8 @@ def test_run_sil_rejects_bad_arguments(repo_root, args, message):
 
 
 def test_test_sh_fails_when_no_test_is_collected(repo_root):
-    result = run_script(repo_root, "test.sh", "tests/test_lint.py", "-k", "no_test_has_this_name")
+    result = run_script(repo_root, "test.sh", "tests/project/test_lint.py",
+                        "-k", "no_test_has_this_name")
 
     assert result.returncode == 5
     assert "collected no tests" in result.stderr

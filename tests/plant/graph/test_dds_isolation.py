@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import signal
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
-
 from dds_peer import TICK_S, expected_values
-from lpre_plant.graph import contract as interfaces
-from rosproc import stop
+from rosproc import HELPERS, stop
 
-PEER = Path(__file__).with_name("dds_peer.py")
+from lpre_plant.graph import contract as interfaces
+
+PEER = HELPERS / "dds_peer.py"
 START_TIMEOUT_S = 30.0
 # How long the listener on the other domain keeps listening while the
 # publisher is known to be sending.

@@ -1,7 +1,7 @@
 """A minimal rclpy process for the DDS tests: publish or listen on one vector topic.
 
-    python tests/dds_peer.py pub [--topic /lpre/state] [--period-s 0.05]
-    python tests/dds_peer.py sub [--topic /lpre/state] [--max-messages N]
+    python tests/helpers/dds_peer.py pub [--topic /lpre/state] [--period-s 0.05]
+    python tests/helpers/dds_peer.py sub [--topic /lpre/state] [--max-messages N]
 
 Each prints JSON lines on stdout: ``ready`` once the node exists, ``msg``
 per message received (sub), ``bad`` per message refused by unpack (sub) and
