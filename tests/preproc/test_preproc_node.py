@@ -24,11 +24,11 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
-from rosproc import stop
 from std_msgs.msg import Float64MultiArray
 
 from lpre_plant.graph import contract as itf
 from lpre_preproc.equilibrium import Preprocessor
+from rosproc import stop
 
 pytestmark = pytest.mark.ros
 

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from rosproc import HELPERS
 
 pytestmark = [pytest.mark.ros, pytest.mark.e2e]

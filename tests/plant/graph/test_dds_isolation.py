@@ -7,10 +7,10 @@ import time
 
 import numpy as np
 import pytest
-from dds_peer import TICK_S, expected_values
-from rosproc import HELPERS, stop
 
+from dds_peer import TICK_S, expected_values
 from lpre_plant.graph import contract as interfaces
+from rosproc import HELPERS, stop
 
 PEER = HELPERS / "dds_peer.py"
 START_TIMEOUT_S = 30.0

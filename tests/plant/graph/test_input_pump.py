@@ -9,6 +9,7 @@ import subprocess
 import sys
 
 import pytest
+
 from rosproc import HELPERS
 
 pytestmark = pytest.mark.ros

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rosproc import HELPERS
 
 from lpre_controller.bench.closed_loop import run_closed_loop
 from lpre_controller.registry import build_controller
 from lpre_plant.model.run_config import RunConfig
+from rosproc import HELPERS
 
 pytestmark = pytest.mark.ros
 

@@ -21,6 +21,13 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import serialize_message
+from rosbags.highlevel import AnyReader
+from rosbags.typesys.msg import get_types_from_msg
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from lpre_plant.errors import MessageError, RecordingError
+from lpre_plant.graph import contract as itf
+from lpre_plant.recording import bag
 from recording_peer import (
     REFERENCE_T_S,
     STREAM_TOPICS,
@@ -29,14 +36,7 @@ from recording_peer import (
     expected_values,
     tick_time,
 )
-from rosbags.highlevel import AnyReader
-from rosbags.typesys.msg import get_types_from_msg
 from rosproc import HELPERS, stop
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-
-from lpre_plant.errors import MessageError, RecordingError
-from lpre_plant.graph import contract as itf
-from lpre_plant.recording import bag
 
 REPO = HELPERS.parent.parent
 PEER = HELPERS / "recording_peer.py"
