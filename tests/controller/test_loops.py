@@ -9,11 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lpre_controller.baselines.base import setpoint_rows
 from lpre_controller.baselines.lqr import build_lqr
 from lpre_controller.baselines.open_loop import build_open_loop
 from lpre_controller.baselines.pid import build_pid
-from lpre_controller.linear import linearise
+from lpre_controller.linear import linearise, setpoint_rows
 from lpre_controller.mpc.robust_mpc import build_mpc
 from lpre_controller.mpc.solution import objective, terminal_values
 from lpre_controller.protocol import Controller, StatusCode

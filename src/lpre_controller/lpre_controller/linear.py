@@ -8,6 +8,9 @@ The Jacobians are CasADi's exact ones. f_s need not vanish at (x_r, u_r)
 (a reference from the f_c equilibrium); the residual is kept in
 `LinearModel.f_r` for reporting, and the controllers neglect it as the paper
 does (the integral action removes the offset it causes).
+
+`setpoint_rows` writes the four tracked quantities (p_CC and the three mixture
+ratios) as rows of that model's state, for the MPC and the baselines alike.
 """
 
 from __future__ import annotations
@@ -21,7 +24,12 @@ import scipy.linalg
 from lpre_controller.errors import ControllerError
 from lpre_controller.settings import N_U, N_X
 
-__all__ = ["LinearModel", "linearise", "zoh", "check_reference", "check_vector"]
+__all__ = ["LinearModel", "linearise", "zoh", "check_reference", "check_vector", "setpoint_rows",
+           "TRACKED_NAMES"]
+
+#: The tracked quantities y of `setpoint_rows`, in its row order.
+TRACKED_NAMES = ("p_CC", "MR_CC", "MR_GG", "MR_PI")
+_I_PCC, _I_VCH, _I_VCO, _I_VGH, _I_VGO = 2, 7, 8, 9, 10
 
 
 def check_vector(name: str, value: Any, size: int) -> np.ndarray:
@@ -102,3 +110,31 @@ def linearise(model: Any, x_r: Any, u_r: Any, dt_s: float) -> LinearModel:
     f_r = np.asarray(model.rhs(x, u), dtype=float).ravel()
     return LinearModel(x_r=x, u_r=u, a_c=a_c, b_c=b_c, a_d=a_d, b_d=b_d, dt_s=float(dt_s),
                        f_r=f_r)
+
+
+def setpoint_rows(scaling: Any, x_r: np.ndarray) -> np.ndarray:
+    """Rows c_i (4 x 12) of the tracked quantities y = C x, linear in the flows.
+
+    y_0 = p_CC; y_1 = (mdot_VCO - MR_CC,r mdot_VCH) / mdot_VCO,r and likewise
+    for MR_GG (VGO, VGH) and MR_PI ((VCO + VGO) against (VCH + VGH)), with
+    dimensional flows [kg/s] and the reference mixture ratios of x_r. So
+    y - y_r = C (x - x_r) is zero exactly when p_CC and the three MR are at
+    their references, equals the relative MR error (MR - MR_r)/MR_r at the
+    reference fuel flow, and stays finite at vanishing flows (MR undefined).
+    """
+    n = scaling.x_nominal
+    mr_cc, mr_gg, mr_pi = (float(v) for v in scaling.mixture_ratios(x_r))
+    c = np.zeros((4, N_X))
+    c[0, _I_PCC] = 1.0
+    m_vco_r = x_r[_I_VCO] * n[_I_VCO]
+    c[1, _I_VCO] = n[_I_VCO] / m_vco_r
+    c[1, _I_VCH] = -mr_cc * n[_I_VCH] / m_vco_r
+    m_vgo_r = x_r[_I_VGO] * n[_I_VGO]
+    c[2, _I_VGO] = n[_I_VGO] / m_vgo_r
+    c[2, _I_VGH] = -mr_gg * n[_I_VGH] / m_vgo_r
+    m_ox_r = m_vco_r + m_vgo_r
+    c[3, _I_VCO] = n[_I_VCO] / m_ox_r
+    c[3, _I_VGO] = n[_I_VGO] / m_ox_r
+    c[3, _I_VCH] = -mr_pi * n[_I_VCH] / m_ox_r
+    c[3, _I_VGH] = -mr_pi * n[_I_VGH] / m_ox_r
+    return c

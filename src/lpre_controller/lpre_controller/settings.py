@@ -71,7 +71,7 @@ class IntegralStates(StrEnum):
 
     X_Z: the paper's x_z = (p_CC, mdot_VCH, mdot_VCO, mdot_VGH, mdot_VGO), 5 states.
     SETPOINTS: the four tracked quantities p_CC, MR_CC, MR_GG, MR_PI, written
-    linearly in the flows (`common.setpoint_rows`), 4 states.
+    linearly in the flows (`linear.setpoint_rows`), 4 states.
     """
 
     X_Z = "x_z"

@@ -17,8 +17,8 @@ import math
 import numpy as np
 import pytest
 
-from lpre_controller.baselines.base import setpoint_rows
 from lpre_controller.errors import ControllerError
+from lpre_controller.linear import setpoint_rows
 from lpre_controller.mpc.offset_free import OffsetFreeEstimator, TargetShift
 from lpre_controller.mpc.robust_mpc import MPCController
 from lpre_controller.settings import MPCSettings

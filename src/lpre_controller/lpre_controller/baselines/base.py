@@ -25,10 +25,8 @@ from lpre_controller.mpc.constraints import (
 from lpre_controller.protocol import ControllerStatus, StatusCode, split_reference
 from lpre_controller.settings import N_U, N_X
 
-__all__ = ["BaselineBase", "setpoint_rows", "SETPOINT_NAMES"]
+__all__ = ["BaselineBase"]
 
-SETPOINT_NAMES = ("p_CC", "MR_CC", "MR_GG", "MR_PI")
-_I_PCC, _I_VCH, _I_VCO, _I_VGH, _I_VGO = 2, 7, 8, 9, 10
 
 
 class BaselineBase:
@@ -108,31 +106,3 @@ class BaselineBase:
 
     def _after_limit(self, x: np.ndarray, u: np.ndarray) -> None:
         """Update internal states (integrators) once the limited command is known."""
-
-
-def setpoint_rows(scaling: Any, x_r: np.ndarray) -> np.ndarray:
-    """Rows c_i (4 x 12) of the tracked quantities y = C x, linear in the flows.
-
-    y_0 = p_CC; y_1 = (mdot_VCO - MR_CC,r mdot_VCH) / mdot_VCO,r and likewise
-    for MR_GG (VGO, VGH) and MR_PI ((VCO + VGO) against (VCH + VGH)), with
-    dimensional flows [kg/s] and the reference mixture ratios of x_r. So
-    y - y_r = C (x - x_r) is zero exactly when p_CC and the three MR are at
-    their references, equals the relative MR error (MR - MR_r)/MR_r at the
-    reference fuel flow, and stays finite at vanishing flows (MR undefined).
-    """
-    n = scaling.x_nominal
-    mr_cc, mr_gg, mr_pi = (float(v) for v in scaling.mixture_ratios(x_r))
-    c = np.zeros((4, N_X))
-    c[0, _I_PCC] = 1.0
-    m_vco_r = x_r[_I_VCO] * n[_I_VCO]
-    c[1, _I_VCO] = n[_I_VCO] / m_vco_r
-    c[1, _I_VCH] = -mr_cc * n[_I_VCH] / m_vco_r
-    m_vgo_r = x_r[_I_VGO] * n[_I_VGO]
-    c[2, _I_VGO] = n[_I_VGO] / m_vgo_r
-    c[2, _I_VGH] = -mr_gg * n[_I_VGH] / m_vgo_r
-    m_ox_r = m_vco_r + m_vgo_r
-    c[3, _I_VCO] = n[_I_VCO] / m_ox_r
-    c[3, _I_VGO] = n[_I_VGO] / m_ox_r
-    c[3, _I_VCH] = -mr_pi * n[_I_VCH] / m_ox_r
-    c[3, _I_VGH] = -mr_pi * n[_I_VGH] / m_ox_r
-    return c

@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from lpre_controller.baselines.base import BaselineBase, setpoint_rows
+from lpre_controller.baselines.base import BaselineBase
 from lpre_controller.errors import SolverError
-from lpre_controller.linear import LinearModel, linearise
+from lpre_controller.linear import LinearModel, linearise, setpoint_rows
 from lpre_controller.settings import N_U, N_X, LQRSettings
 
 _N_I = 4  # integral states: p_CC, MR_CC, MR_GG, MR_PI

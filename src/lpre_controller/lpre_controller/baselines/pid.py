@@ -35,9 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from lpre_controller.baselines.base import BaselineBase, setpoint_rows
+from lpre_controller.baselines.base import BaselineBase
 from lpre_controller.errors import ControllerError
-from lpre_controller.linear import linearise
+from lpre_controller.linear import linearise, setpoint_rows
 from lpre_controller.settings import N_U, N_X, PIDSettings
 
 __all__ = ["PIDController", "build_pid", "PAIRING"]

@@ -16,7 +16,7 @@ actually sent, and low-pass filtered:
 
 The target (dx_s, du_s) is the steady state of the disturbed model at which
 the four tracked quantities y = C_y dx (p_CC, MR_CC, MR_GG, MR_PI written
-linearly in the flows, `common.setpoint_rows`, zero exactly when they are at
+linearly in the flows, `linear.setpoint_rows`, zero exactly when they are at
 their references) vanish:
 
     (I - A_d) dx_s - B_d du_s = d_hat,   C_y dx_s = 0.

@@ -28,9 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lpre_controller.baselines.base import setpoint_rows
 from lpre_controller.errors import ControllerError
-from lpre_controller.linear import LinearModel
+from lpre_controller.linear import LinearModel, setpoint_rows
 from lpre_controller.mpc.constraints import InputLimits, StateRows
 from lpre_controller.mpc.offset_free import TargetShift
 from lpre_controller.mpc.terminal import Terminal, scenario_disturbances, terminal_ingredients

@@ -32,9 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from lpre_controller.baselines.base import setpoint_rows
 from lpre_controller.errors import ControllerError
-from lpre_controller.linear import check_vector, linearise
+from lpre_controller.linear import check_vector, linearise, setpoint_rows
 from lpre_controller.mpc.constraints import input_limits, measured_violation, state_rows
 from lpre_controller.mpc.offset_free import OffsetFreeEstimator, TargetShift
 from lpre_controller.mpc.problem import MPCProblem, build_problem
