@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from lpre_plant.errors import RecordingError
-from lpre_plant.recording.bag import recover
+from lpre_plant.recording.recovery import recover
 
 
 def main(argv: Sequence[str] | None = None) -> int:

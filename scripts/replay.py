@@ -22,7 +22,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from record import command_line, ros_invocation
+from lpre_plant.recording.command_line import command_line, ros_invocation
 
 
 def parse_args(argv: Sequence[str]) -> argparse.Namespace:

@@ -43,6 +43,19 @@ from lpre_plant.graph.input_pump import spin_until_quiet
 from lpre_plant.recording.player_node import wait_acked
 from lpre_plant.recording.recorder_node import StopSignals
 
+__all__ = [
+    "REFERENCE_T_S",
+    "SECTIONS_EVERY",
+    "STREAM_TOPICS",
+    "T0_S",
+    "TICK_S",
+    "clock_message",
+    "expected_counts",
+    "expected_values",
+    "main",
+    "tick_time",
+]
+
 T0_S = 1.5
 TICK_S = 0.001
 SECTIONS_EVERY = 10
