@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import sys
 import time
 
 import numpy as np
@@ -34,11 +35,13 @@ from lpre_controller.errors import ControllerError
 from lpre_controller.registry import build_controller, load_tuning, settings_class
 from lpre_plant.graph import contract as itf
 from lpre_plant.graph.node_support import (
+    EXIT_OK,
     ClockWatchdog,
     VectorInput,
     WhenMatched,
     declare_extra_subscribers,
     declare_run_config,
+    declare_run_mode,
     publish_vector,
     run_node,
     spin_until,
@@ -47,7 +50,7 @@ from lpre_plant.graph.node_support import (
 from lpre_plant.model.limits import evaluate_limits
 from lpre_plant.model.nlss import engine_scaling
 from lpre_plant.model.parameters import build_engine
-from lpre_plant.model.run_config import initial_command_sections
+from lpre_plant.model.run_config import RunMode, initial_command_sections
 
 __all__ = ["ControllerNode", "main"]
 
@@ -68,7 +71,7 @@ class ControllerNode(Node):
         super().__init__("lpre_controller")
         self.config = declare_run_config(self)
         self.kind = str(self.declare_parameter("controller", "mpc").value)
-        self.mode = str(self.declare_parameter("mode", "lockstep").value)
+        self.mode = declare_run_mode(self)
         self.watchdog = ClockWatchdog(
             self, float(self.declare_parameter("clock_timeout_s", 1.0).value))
         defaults = settings_class(self.kind).from_dict(load_tuning(self.kind))
@@ -121,7 +124,7 @@ class ControllerNode(Node):
                 self.on_conversion_listening)
 
     def on_conversion_listening(self) -> None:
-        if self.mode == "lockstep":  # every state, each control tick answered
+        if self.mode == RunMode.LOCKSTEP:  # every state, each control tick answered
             self.state_in = VectorInput(self, itf.TOPIC_STATE, self.on_state)
         else:  # sample() takes the newest state each 10 ms; a backlog would only age it
             self.state_in = VectorInput(self, itf.TOPIC_STATE, latest_only=True)
@@ -168,7 +171,7 @@ class ControllerNode(Node):
             status_vals = (st.solve_time_ms, float(code), st.cost, st.max_violation, st.slack,
                            float(st.iterations))
         elapsed = time.perf_counter() - t0
-        if self.mode == "realtime" and elapsed > self.config.control_period_s:
+        if self.mode == RunMode.REALTIME and elapsed > self.config.control_period_s:
             miss = 1
         self.deadline_misses += miss
         self.u_prev = np.asarray(u, dtype=float)
@@ -181,7 +184,7 @@ class ControllerNode(Node):
 def _serve(node: ControllerNode) -> None:
     # the 1 kHz states are pumped; realtime samples the newest after each take
     spin_until(node, node.watchdog.stalled, {itf.TOPIC_STATE},
-               after=node.sample if node.mode == "realtime" else None)
+               after=node.sample if node.mode == RunMode.REALTIME else None)
     if node.watchdog.stalled():
         node.get_logger().info("the plant has left the graph (no /clock publisher)")
 
@@ -195,9 +198,11 @@ def _report(node: ControllerNode) -> None:
           flush=True)
 
 
-def main(args=None) -> None:
-    run_node(ControllerNode, _serve, args, on_stop=_report)
+def main(args=None) -> int:
+    # stopped by its launcher (SIGINT) is a normal end: EXIT_OK
+    return run_node("lpre_controller", ControllerNode, _serve, args, on_stop=_report,
+                    interrupted=EXIT_OK)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -1,13 +1,19 @@
-"""Exceptions of the controller library.
+"""Exceptions of the lpre_controller package.
 
-Each class subclasses the builtin a caller would catch anyway, so code that
-does not know this module still handles the error sensibly.
+`LpreControllerError` is the root: ``except LpreControllerError`` catches
+whatever this package raises on purpose. Each class also subclasses the
+builtin a caller would catch anyway, so code that does not know this module
+still handles the error sensibly.
 """
 
-__all__ = ["ControllerError", "SolverError"]
+__all__ = ["ControllerError", "LpreControllerError", "SolverError"]
 
 
-class ControllerError(ValueError):
+class LpreControllerError(Exception):
+    """Root of the exceptions of lpre_controller."""
+
+
+class ControllerError(LpreControllerError, ValueError):
     """A controller setting, reference, state or previous command is unusable.
 
     Raised with a message that says what was expected and what came, e.g. a
@@ -16,5 +22,5 @@ class ControllerError(ValueError):
     """
 
 
-class SolverError(RuntimeError):
+class SolverError(LpreControllerError, RuntimeError):
     """A numerical solver (QP, NLP, Riccati or Lyapunov equation) did not succeed."""

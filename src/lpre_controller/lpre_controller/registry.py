@@ -21,8 +21,8 @@ import yaml
 
 from lpre_controller.errors import ControllerError
 
-__all__ = ["ControllerKind", "build_controller", "settings_class", "default_settings",
-           "tuning_file", "load_tuning"]
+__all__ = ["ControllerKind", "build_controller", "settings_class", "tuning_file",
+           "load_tuning"]
 
 
 class ControllerKind(StrEnum):
@@ -65,10 +65,6 @@ def _kind(kind: str | ControllerKind) -> ControllerKind:
 
 def settings_class(kind: str | ControllerKind) -> type:
     return _load(_REGISTRY[_kind(kind)].settings)
-
-
-def default_settings(kind: str | ControllerKind) -> Any:
-    return settings_class(kind)()
 
 
 def tuning_file() -> Path:

@@ -14,7 +14,9 @@ Parameters: `profile` (flat [t0, p0, t1, p1, ...], default
 `reference_schedule.default_profile()`), `rate_max_per_s` (0.5),
 `publish_dp` (0.01), `mixture_ratios` ([MR_PI_r, MR_CC_r, MR_GG_r],
 [5.25, 6.0, 1.0]), `period_s` (wall-clock period of the check, 0.005 s),
-`subscribers` (how many listeners make it log "ready", 1), `clock_timeout_s`.
+`subscribers` (how many listeners make it log "ready", 1), `clock_timeout_s`,
+`mode` (the graph's lockstep | realtime, checked as in every node). A bad
+parameter ends the node with one line on stderr and exit 2.
 
 Run: python -m lpre_controller.throttle_node [--ros-args -p profile:="[3.0, 1.0, 4.0, 0.7]"]
 """
@@ -22,6 +24,7 @@ Run: python -m lpre_controller.throttle_node [--ros-args -p profile:="[3.0, 1.0,
 from __future__ import annotations
 
 import math
+import sys
 
 import rclpy
 import rclpy.clock
@@ -36,7 +39,9 @@ from lpre_controller.bench.schedule import (
 from lpre_plant.graph import contract as itf
 from lpre_plant.graph.input_pump import LatestClock
 from lpre_plant.graph.node_support import (
+    EXIT_OK,
     ClockWatchdog,
+    declare_run_mode,
     publish_vector,
     run_node,
     spin_until,
@@ -60,6 +65,7 @@ class ThrottleNode(Node):
 
     def __init__(self) -> None:
         super().__init__("lpre_throttle", start_parameter_services=False)
+        declare_run_mode(self)  # checked as in every node; the profile plays on /clock alike
         flat = [v for pt in default_profile().points for v in pt]
         prof = self.declare_parameter("profile", flat).value
         rate = float(self.declare_parameter("rate_max_per_s", 0.5).value)
@@ -111,9 +117,10 @@ def _serve(node: ThrottleNode) -> None:
                            "graph, stopping")
 
 
-def main(args=None) -> None:
-    run_node(ThrottleNode, _serve, args, bad_input=(ScheduleError,))
+def main(args=None) -> int:
+    # stopped by its launcher (SIGINT) is a normal end: EXIT_OK
+    return run_node("lpre_throttle", ThrottleNode, _serve, args, interrupted=EXIT_OK)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -15,21 +15,25 @@ Run: python -m lpre_plant.actuator_node [--ros-args -p seed:=3 ...]
 
 from __future__ import annotations
 
+import sys
+
 from rclpy.node import Node
 
 from lpre_plant.graph import contract as itf
 from lpre_plant.graph.node_support import (
+    EXIT_OK,
     ClockWatchdog,
     VectorInput,
     WhenMatched,
     declare_extra_subscribers,
     declare_run_config,
+    declare_run_mode,
     publish_vector,
     run_node,
     spin_until,
     vector_publisher,
 )
-from lpre_plant.model.run_config import servo_at_start
+from lpre_plant.model.run_config import RunMode, servo_at_start
 
 __all__ = ["ActuatorNode", "main"]
 
@@ -40,7 +44,7 @@ class ActuatorNode(Node):
     def __init__(self) -> None:
         super().__init__("lpre_actuator", start_parameter_services=False)
         self.config = declare_run_config(self)
-        self.mode = self.declare_parameter("mode", "lockstep").value
+        self.mode = declare_run_mode(self)
         self.watchdog = ClockWatchdog(
             self, float(self.declare_parameter("clock_timeout_s", 1.0).value))
         self.servo, self.cmd = servo_at_start(self.config)
@@ -48,7 +52,7 @@ class ActuatorNode(Node):
         self.cmd_in: VectorInput | None = None
         extra = declare_extra_subscribers(self)
         self.ready = WhenMatched(self, [(self.pub, 1 + extra)], self.on_plant_listening)
-        if self.mode == "realtime":  # lockstep needs no state: the commands drive it
+        if self.mode == RunMode.REALTIME:  # lockstep needs no state: the commands drive it
             self.state_in = VectorInput(self, itf.TOPIC_STATE, self.on_state)
         self.ticks = 0
 
@@ -57,7 +61,7 @@ class ActuatorNode(Node):
 
     def on_command(self, t: float, alpha_cmd) -> None:
         self.cmd = alpha_cmd
-        if self.mode == "realtime":
+        if self.mode == RunMode.REALTIME:
             return
         k = self.config.tick_index(t)
         if not self.config.is_control_tick(k):
@@ -71,7 +75,7 @@ class ActuatorNode(Node):
             self.ticks += 1
 
     def on_state(self, t: float, _x) -> None:
-        if self.mode == "realtime" and self.config.tick_index(t) < self.config.n_ticks:
+        if self.mode == RunMode.REALTIME and self.config.tick_index(t) < self.config.n_ticks:
             alpha = self.servo.step(self.cmd, self.config.tick_s)
             publish_vector(self.pub, t, alpha, itf.TOPIC_ANGLES)
             self.ticks += 1
@@ -84,9 +88,10 @@ def _serve(node: ActuatorNode) -> None:
                                f"stopping after {node.ticks} ticks")
 
 
-def main(args=None) -> None:
-    run_node(ActuatorNode, _serve, args)
+def main(args=None) -> int:
+    # stopped by its launcher (SIGINT) is a normal end: EXIT_OK
+    return run_node("lpre_actuator", ActuatorNode, _serve, args, interrupted=EXIT_OK)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -1,22 +1,28 @@
 """Conversion node: valve sections to angle commands (the inverse characteristics).
 
 /lpre/valve_sections_cmd in, /lpre/valve_angles_cmd out with the same stamp.
-Sections outside [0, u_max] are saturated, logged and counted.
+Sections outside [0, u_max] are saturated, logged and counted. Parameters:
+`clock_timeout_s`, `extra_subscribers`, and the graph's `mode` (lockstep |
+realtime: checked as in every node, both convert alike).
 
 Run: python -m lpre_plant.conversion_node
 """
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 from rclpy.node import Node
 
 from lpre_plant.graph import contract as itf
 from lpre_plant.graph.node_support import (
+    EXIT_OK,
     ClockWatchdog,
     VectorInput,
     WhenMatched,
     declare_extra_subscribers,
+    declare_run_mode,
     publish_vector,
     run_node,
     spin_until,
@@ -32,6 +38,7 @@ class ConversionNode(Node):
 
     def __init__(self) -> None:
         super().__init__("lpre_conversion", start_parameter_services=False)
+        declare_run_mode(self)  # checked as in every node; both modes convert alike
         self.watchdog = ClockWatchdog(
             self, float(self.declare_parameter("clock_timeout_s", 1.0).value))
         self.pub = vector_publisher(self, itf.TOPIC_ANGLES_CMD)
@@ -59,9 +66,10 @@ def _serve(node: ConversionNode) -> None:
         node.get_logger().info("the plant has left the graph (no /clock publisher); stopping")
 
 
-def main(args=None) -> None:
-    run_node(ConversionNode, _serve, args)
+def main(args=None) -> int:
+    # stopped by its launcher (SIGINT) is a normal end: EXIT_OK
+    return run_node("lpre_conversion", ConversionNode, _serve, args, interrupted=EXIT_OK)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

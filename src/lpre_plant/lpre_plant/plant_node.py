@@ -18,22 +18,24 @@ from __future__ import annotations
 import sys
 import time
 
-import rclpy
 from builtin_interfaces.msg import Time
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from lpre_plant.graph import contract as itf
 from lpre_plant.graph.input_pump import InputPump
 from lpre_plant.graph.node_support import (
+    EXIT_INTERRUPTED,
     VectorInput,
     declare_extra_subscribers,
     declare_run_config,
+    declare_run_mode,
     publish_vector,
+    run_node,
     vector_publisher,
 )
-from lpre_plant.model.run_config import plant_at_start
+from lpre_plant.model.run_config import RunMode, plant_at_start
 
 __all__ = ["PlantNode", "main"]
 
@@ -49,9 +51,7 @@ class PlantNode(Node):
     def __init__(self) -> None:
         super().__init__("lpre_plant", start_parameter_services=False)
         self.config = declare_run_config(self)
-        self.mode = self.declare_parameter("mode", "lockstep").value
-        if self.mode not in ("lockstep", "realtime"):
-            raise ValueError(f"parameter mode must be 'lockstep' or 'realtime', got {self.mode!r}")
+        self.mode = declare_run_mode(self)
         self.input_timeout_s = float(self.declare_parameter("input_timeout_s", 30.0).value)
         self.ready_timeout_s = float(self.declare_parameter("ready_timeout_s", 30.0).value)
         self.state_subscribers = int(self.declare_parameter("ready_state_subscribers", 1).value)
@@ -59,7 +59,7 @@ class PlantNode(Node):
         self.extra = declare_extra_subscribers(self)
         # realtime: the actuator steps its servo on /lpre/state, so it is one more
         # listener there besides those ready_state_subscribers counts (controller, recorder)
-        self.state_subscribers += 1 if self.mode == "realtime" else 0
+        self.state_subscribers += 1 if self.mode == RunMode.REALTIME else 0
         self.plant, servo = plant_at_start(self.config)
         self.pub_clock = self.create_publisher(Clock, itf.TOPIC_CLOCK,
                                                itf.qos_for(itf.TOPIC_CLOCK).to_rclpy())
@@ -134,7 +134,7 @@ class PlantNode(Node):
             self.t_publish += c1 - c0
             if k == cfg.n_ticks:
                 break
-            if self.mode == "lockstep":
+            if self.mode == RunMode.LOCKSTEP:
                 if not self._wait_for_angles(k, self.input_timeout_s):
                     log.error(f"no {itf.TOPIC_ANGLES} from the actuator for tick {k} "
                               f"(t = {t:.3f} s) within {self.input_timeout_s} s; stopping")
@@ -160,22 +160,10 @@ class PlantNode(Node):
         return 0
 
 
-def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    code = 1
-    try:
-        node = PlantNode()
-        code = node.run()
-    except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C / SIGINT
-        code = 130
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    sys.exit(code)
+def main(args=None) -> int:
+    # a run stopped by SIGINT before t_end did not complete: EXIT_INTERRUPTED
+    return run_node("lpre_plant", PlantNode, PlantNode.run, args, interrupted=EXIT_INTERRUPTED)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -1,14 +1,19 @@
-"""Exceptions of the preprocessor library.
+"""Exceptions of the lpre_preproc package.
 
-Both are ValueErrors: a refused setpoint is bad input, whatever the reason.
-The node catches `SetpointError` (the base) and reports its message as the
-reason of the refused parameter change; the last good reference stays.
+`LprePreprocError` is the root. Both setpoint errors are ValueErrors: a
+refused setpoint is bad input, whatever the reason. The node catches
+`SetpointError` (the base) and reports its message as the reason of the
+refused parameter change; the last good reference stays.
 """
 
-__all__ = ["InfeasibleSetpoint", "SetpointError"]
+__all__ = ["InfeasibleSetpoint", "LprePreprocError", "SetpointError"]
 
 
-class SetpointError(ValueError):
+class LprePreprocError(Exception):
+    """Root of the exceptions of lpre_preproc."""
+
+
+class SetpointError(LprePreprocError, ValueError):
     """A setpoint that is malformed (size, non-finite) or outside the accepted envelope."""
 
 

@@ -18,18 +18,21 @@ from __future__ import annotations
 
 import sys
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from lpre_plant.errors import ParameterError
 from lpre_plant.graph import contract as itf
 from lpre_plant.graph.input_pump import LatestClock
 from lpre_plant.graph.node_support import (
+    EXIT_OK,
     ClockWatchdog,
     VectorInput,
+    declare_run_mode,
     publish_vector,
+    run_node,
+    spin_until,
     vector_publisher,
 )
 from lpre_preproc.equilibrium import Preprocessor, PreprocSettings, Reference, StartMode
@@ -39,7 +42,7 @@ from lpre_preproc.setpoint import NOMINAL_SETPOINT
 __all__ = ["PreprocNode", "main"]
 
 _STARTUP_ONLY = ("max_opening_fraction", "enforce_limits", "start", "clock_timeout_s",
-                 "stop_with_clock")
+                 "stop_with_clock", "mode")
 _REFERENCE_PREFIX = "reference."
 
 
@@ -64,6 +67,7 @@ class PreprocNode(Node):
 
     def __init__(self) -> None:
         super().__init__("lpre_preproc")
+        declare_run_mode(self)  # checked as in every node; both modes are served alike
         # stamps references with simulation time, read only when it publishes
         self.sim_clock = LatestClock(self)
         setpoint = self.declare_parameter(
@@ -73,7 +77,7 @@ class PreprocNode(Node):
         ).value
         start = str(self.declare_parameter("start", StartMode.WARM.value).value)
         if start not in {m.value for m in StartMode}:
-            raise SetpointError(f"parameter start must be 'warm' or 'cold', got {start!r}")
+            raise ParameterError(f"parameter start must be 'warm' or 'cold', got {start!r}")
         settings = PreprocSettings(
             max_opening_fraction=float(self.declare_parameter("max_opening_fraction", 1.0).value),
             enforce_limits=bool(self.declare_parameter("enforce_limits", True).value),
@@ -83,7 +87,10 @@ class PreprocNode(Node):
             self, float(self.declare_parameter("clock_timeout_s", 1.0).value))
         self.stop_with_clock = bool(self.declare_parameter("stop_with_clock", True).value)
         self.preproc = Preprocessor(settings=settings)
-        self.reference = self.preproc.solve(setpoint)  # SetpointError: refuse to start
+        try:
+            self.reference = self.preproc.solve(setpoint)
+        except SetpointError as err:  # refuse to start
+            raise SetpointError(f"parameter setpoint refused: {err}") from err
         self._pending: Reference | None = None
         self._writing_reference = False
         self.published = 0
@@ -151,32 +158,21 @@ class PreprocNode(Node):
             f"{name} (margin {margin:.3g})")
 
 
-def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = PreprocNode()
-        ex = SingleThreadedExecutor()
-        ex.add_node(node)
-        while rclpy.ok() and not (node.stop_with_clock and node.watchdog.stalled()):
-            ex.spin_once(timeout_sec=0.1)
-        if node.watchdog.stalled():
-            node.get_logger().info("the plant has left the graph (no /clock publisher); "
-                                   "stopping")
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as err:  # SetpointError, or a bad start-up parameter
-        print(f"lpre_preproc: not starting: {err}", file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.sim_clock.destroy()
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    sys.exit(code)
+    def destroy_node(self) -> None:
+        self.sim_clock.destroy()
+        super().destroy_node()
+
+
+def _serve(node: PreprocNode) -> None:
+    spin_until(node, lambda: node.stop_with_clock and node.watchdog.stalled())
+    if node.watchdog.stalled():
+        node.get_logger().info("the plant has left the graph (no /clock publisher); stopping")
+
+
+def main(args=None) -> int:
+    # stopped by its launcher (SIGINT) is a normal end: EXIT_OK
+    return run_node("lpre_preproc", PreprocNode, _serve, args, interrupted=EXIT_OK)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

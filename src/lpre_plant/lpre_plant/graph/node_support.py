@@ -1,8 +1,11 @@
 """What every node of the graph shares: checked vector inputs, publishing, the
-clock watchdog and the run-time parameters (rclpy; the only ROS-facing helper).
+clock watchdog, the run-time parameters and the process around a node
+(rclpy; the only ROS-facing helper).
 
 Nodes stay thin: they declare parameters, turn them into the library's
-settings, and translate topics with `VectorInput` / `publish_vector`.
+settings, and translate topics with `VectorInput` / `publish_vector`. Every
+node's `main()` is `run_node`, so all of them start, fail on a bad parameter
+and stop the same way.
 """
 
 from __future__ import annotations
@@ -10,24 +13,36 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable, Collection, Sequence
-from pathlib import Path
 
 import numpy as np
 import rclpy
 import rclpy.clock
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64MultiArray
 
 from lpre_plant.errors import MessageError
 from lpre_plant.graph import contract as itf
 from lpre_plant.graph.input_pump import InputPump
-from lpre_plant.model.run_config import RunConfig
+from lpre_plant.model.run_config import RunConfig, RunMode, parse_run_mode
 
-__all__ = ["VectorInput", "publish_vector", "declare_run_config", "ClockWatchdog",
-           "vector_publisher", "WhenMatched", "declare_extra_subscribers", "spin_until",
-           "run_node"]
+__all__ = ["VectorInput", "publish_vector", "declare_run_config", "declare_run_mode",
+           "ClockWatchdog", "vector_publisher", "WhenMatched", "declare_extra_subscribers",
+           "spin_until", "run_node", "EXIT_OK", "EXIT_FAILED", "EXIT_BAD_PARAMETER",
+           "EXIT_INTERRUPTED", "BAD_PARAMETER_ERRORS"]
+
+#: Exit codes of a node process (`run_node`).
+EXIT_OK = 0
+EXIT_FAILED = 1  # one of the node's `failures`; an unexpected exception exits 1 too
+EXIT_BAD_PARAMETER = 2
+EXIT_INTERRUPTED = 130  # SIGINT before the node's work was done (128 + SIGINT)
+
+#: What a node raises while it reads its parameters when one is unusable: the
+#: packages' parameter errors are ValueErrors, rclpy's a ParameterException.
+BAD_PARAMETER_ERRORS: tuple[type[Exception], ...] = (ValueError, TypeError, ParameterException)
 
 
 class VectorInput:
@@ -116,6 +131,15 @@ def declare_run_config(node: Node) -> RunConfig:
                      start_sections=None if start is None else tuple(start))
 
 
+def declare_run_mode(node: Node) -> RunMode:
+    """Declare `mode` (lockstep | realtime, default lockstep) and return it parsed.
+
+    Every node of the graph takes it, so the whole graph can be started with
+    the same run parameters; a value other than the two is a ParameterError.
+    """
+    return parse_run_mode(node.declare_parameter("mode", RunMode.LOCKSTEP.value).value)
+
+
 class ClockWatchdog:
     """Tells a node when the plant is gone, so it can stop cleanly.
 
@@ -164,32 +188,60 @@ def spin_until(node: Node, stopped: Callable[[], bool],
             after()
 
 
-def run_node(make: Callable[[], Node], serve: Callable[[Node], None], args=None,
-             bad_input: tuple[type[Exception], ...] = (),
-             on_stop: Callable[[Node], None] | None = None) -> None:
-    """The `main` of a node process: init, build with `make`, `serve`, clean up, exit 0.
+def _one_line(err: BaseException) -> str:
+    text = " ".join(line.strip() for line in str(err).splitlines() if line.strip())
+    return text or type(err).__name__
 
-    Ctrl-C / SIGINT ends it cleanly; an exception of `bad_input` raised while
-    building (a bad parameter) is printed as one line and exits 2; `on_stop`
-    runs before the node is destroyed (printed reports: after a SIGINT the ROS
-    context may already be shut down, so logging is not safe there).
+
+def run_node(name: str, make: Callable[[], Node], serve: Callable[[Node], int | None],
+             args: Sequence[str] | None = None, *,
+             on_stop: Callable[[Node], int | None] | None = None,
+             failures: tuple[type[Exception], ...] = (),
+             interrupted: int = EXIT_INTERRUPTED,
+             signal_handlers: bool = True) -> int:
+    """The `main` of a node process: init rclpy, build with `make`, `serve`, clean up.
+
+    Returns the exit code, for ``sys.exit``:
+
+    * `serve(node)`'s own code (None: `EXIT_OK`);
+    * `EXIT_BAD_PARAMETER` when `make` raises one of `BAD_PARAMETER_ERRORS` (a
+      parameter the node refuses, or rclpy's refusal of a value's type),
+      printed as one line ``NAME: bad parameter: REASON`` on stderr;
+    * `EXIT_FAILED` when `make` or `serve` raises one of `failures`, printed as
+      ``NAME: error: REASON``;
+    * `interrupted` on Ctrl-C / SIGINT (KeyboardInterrupt, or rclpy's context
+      shut down from outside): `EXIT_INTERRUPTED`, or `EXIT_OK` for a node
+      whose normal end is being stopped by its launcher.
+
+    `name` is the node's name (for the messages). `on_stop(node)` runs before
+    the node is destroyed (printed reports: after a SIGINT the ROS context may
+    already be shut down, so logging is not safe there); a code it returns is
+    used when the run itself had none but `EXIT_OK`. The node is always
+    destroyed and rclpy shut down. `signal_handlers` False: rclpy installs none
+    (the node handles SIGINT and SIGTERM itself).
     """
-    rclpy.init(args=args)
+    options = SignalHandlerOptions.ALL if signal_handlers else SignalHandlerOptions.NO
+    rclpy.init(args=args, signal_handler_options=options)
     node = None
+    code = EXIT_OK
     try:
         try:
             node = make()
-        except bad_input as err:
-            print(f"{Path(sys.argv[0]).stem}: {err}", file=sys.stderr, flush=True)
-            sys.exit(2)
-        serve(node)
+        except BAD_PARAMETER_ERRORS as err:
+            print(f"{name}: bad parameter: {_one_line(err)}", file=sys.stderr, flush=True)
+            return EXIT_BAD_PARAMETER
+        code = serve(node) or EXIT_OK
+    except failures as err:
+        print(f"{name}: error: {_one_line(err)}", file=sys.stderr, flush=True)
+        code = EXIT_FAILED
     except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C / SIGINT
-        pass
+        code = interrupted
     finally:
         if node is not None:
-            if on_stop is not None:
-                on_stop(node)
+            stop_code = on_stop(node) if on_stop is not None else None
+            if code == EXIT_OK and stop_code:
+                code = stop_code
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
-    sys.exit(0)
+    return code

@@ -17,7 +17,6 @@ __all__ = [
     "pump_torque",
     "isentropic_enthalpy_drop",
     "turbine_torque",
-    "turbine_efficiency",
     "choked_nozzle_flow",
     "nozzle_flow",
     "line_flow_derivative",
@@ -48,17 +47,12 @@ def isentropic_enthalpy_drop(cp, t_in, gamma, p_in, p_out, eps_p):
     return cp * t_in * smooth_pos(1.0 - pr ** ((gamma - 1.0) / gamma), 1e-4)
 
 
-def turbine_efficiency(eta_max, nu, nu_opt):
-    """Parabolic efficiency in blade-speed ratio nu = u/c0, peak eta_max at nu_opt."""
-    x = nu / nu_opt
-    return eta_max * (2.0 * x - x * x)
-
-
 def turbine_torque(mdot, dh, omega, radius, eta_max, nu_opt, eps_dh):
     """Turbine torque [N m] = mdot * eta(nu) * dh / omega, written without 1/omega.
 
     With c0 = sqrt(2 dh) (spouting velocity), nu = omega r / c0 and the
-    parabolic efficiency, mdot eta dh / omega = mdot eta_max r (c0/nu_opt -
+    parabolic efficiency eta = eta_max (2 x - x^2), x = nu / nu_opt (peak
+    eta_max at nu_opt), mdot eta dh / omega = mdot eta_max r (c0/nu_opt -
     omega r / (2 nu_opt^2)): finite at omega = 0 (stall torque) and smooth.
     """
     c0 = smooth_sqrt(2.0 * dh, eps_dh)

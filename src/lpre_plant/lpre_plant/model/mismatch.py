@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from lpre_plant.errors import SolverError
+from lpre_plant.errors import EquilibriumError
 from lpre_plant.model.nlss import NLSS
 from lpre_plant.model.open_loop_run import PLANT_TICK_S
 from lpre_plant.model.plant import Plant
@@ -69,7 +69,7 @@ def equilibrium_for_sections(model: NLSS, u, x0=None, tol: float = 1e-11) -> np.
                 break
             lam *= 0.5
         x = x + lam * step
-    raise SolverError(f"{model.name}: no equilibrium found for sections {u}")
+    raise EquilibriumError(f"{model.name}: no equilibrium found for sections {u}")
 
 
 def plant_equilibrium(plant: Plant, u, hold_s: float = 5.0) -> np.ndarray:

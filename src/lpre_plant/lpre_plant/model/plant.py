@@ -42,7 +42,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from lpre_plant.errors import ModelError, SolverError
+from lpre_plant.errors import IntegrationError, ModelError
 from lpre_plant.model import components as cmp
 from lpre_plant.model import thermo
 from lpre_plant.model.nlss import engine_scaling
@@ -480,10 +480,11 @@ class Plant:
         try:
             xs = f(self.state / self._x_scale, alpha, self.t)
         except RuntimeError as err:
-            raise SolverError(f"plant integration failed at t = {self.t:.4f} s: {err}") from err
+            raise IntegrationError(
+                f"plant integration failed at t = {self.t:.4f} s: {err}") from err
         x = xs * self._x_scale
         if not np.all(np.isfinite(x)):
-            raise SolverError(f"plant state became non-finite at t = {self.t:.4f} s")
+            raise IntegrationError(f"plant state became non-finite at t = {self.t:.4f} s")
         self.state = x
         self.t += dt
         return x.copy()

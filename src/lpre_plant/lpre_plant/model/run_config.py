@@ -6,16 +6,19 @@ ones, or the operating point's open-loop command u_r), the continuous-phase
 window and the two clocks: the plant/actuator tick and the controller
 period. Every node of the graph and the in-process runner derive their
 initial conditions from the same `RunConfig` with the same code, so they
-start bit-identical at t_start.
+start bit-identical at t_start. How the graph advances time is its
+`RunMode`, which every node parses from its `mode` parameter with
+`parse_run_mode`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 
-from lpre_plant.errors import ModelError
+from lpre_plant.errors import ModelError, ParameterError
 from lpre_plant.model.open_loop_run import PLANT_TICK_S, run_open_loop
 from lpre_plant.model.plant import Plant, build_plant
 from lpre_plant.model.servo import ValveServo
@@ -29,10 +32,27 @@ from lpre_plant.model.start_sequence import (
 )
 from lpre_plant.model.valves import sections_from_angles
 
-__all__ = ["RunConfig", "dispersion_for", "base_sequence", "sequence_for", "servo_at_start",
-           "plant_at_start", "CONTROL_PERIOD_S", "initial_command_sections"]
+__all__ = ["RunConfig", "RunMode", "parse_run_mode", "dispersion_for", "base_sequence",
+           "sequence_for", "servo_at_start", "plant_at_start", "CONTROL_PERIOD_S",
+           "initial_command_sections"]
 
 CONTROL_PERIOD_S = 0.01  # seed paper Sec. 3.2: 10 ms
+
+
+class RunMode(StrEnum):
+    """How the SIL graph advances simulation time (the nodes' parameter `mode`)."""
+
+    LOCKSTEP = "lockstep"  # the plant waits for each tick's valve angles
+    REALTIME = "realtime"  # the plant is paced by the wall clock, with the latest angles
+
+
+def parse_run_mode(value: object) -> RunMode:
+    """The RunMode named by `value`; ParameterError (naming `mode`) for any other value."""
+    try:
+        return RunMode(value)
+    except ValueError:
+        choices = " or ".join(repr(m.value) for m in RunMode)
+        raise ParameterError(f"parameter mode must be {choices}, got {value!r}") from None
 
 
 @dataclass(frozen=True)

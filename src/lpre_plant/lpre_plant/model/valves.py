@@ -30,7 +30,6 @@ from lpre_plant.model.scaling import VALVES
 __all__ = [
     "ValveSpec",
     "VALVE_SPECS",
-    "valve_specs",
     "section",
     "angle",
     "sections_from_angles",
@@ -113,10 +112,6 @@ VALVE_SPECS: tuple[ValveSpec, ...] = (
 )
 if tuple(v.name for v in VALVE_SPECS) != VALVES:
     raise ModelError("VALVE_SPECS must follow the section order of scaling.VALVES")
-
-
-def valve_specs() -> tuple[ValveSpec, ...]:
-    return VALVE_SPECS
 
 
 def section(spec: ValveSpec, alpha):

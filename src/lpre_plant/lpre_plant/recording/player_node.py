@@ -28,7 +28,10 @@ Parameters (``--ros-args --params-file FILE`` or ``-p name:=value``):
 * ``linger_s`` (double, default 1.0): wall time to stay after the last message, so
   reliable deliveries complete and late subscribers still get latched topics;
 * ``history_depth`` (int, default 0): publisher depth; 0 = the contract's, raised
-  for volatile topics to hold the whole replay (see `publisher_qos`).
+  for volatile topics to hold the whole replay (see `publisher_qos`);
+* ``mode`` (string, lockstep | realtime): the graph's run mode, checked as in every node.
+
+A bad one ends the node at once with one line on stderr and exit status 2.
 
 Run: python -m lpre_plant.recording.player_node --ros-args -p input:=run.mcap -p rate:=2.0
 Prints JSON lines on stdout: ``ready``, ``pass_done`` per pass, ``done``.
@@ -42,6 +45,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -55,16 +59,16 @@ from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from lpre_plant.errors import RecordingError
+from lpre_plant.errors import ParameterError, RecordingError
 from lpre_plant.graph import contract as interfaces
-from lpre_plant.recording import bag
+from lpre_plant.graph.node_support import EXIT_OK, declare_run_mode, run_node
+from lpre_plant.recording.qos import OfferedQos
+from lpre_plant.recording.reader import iter_raw, read_info
 from lpre_plant.recording.recorder_node import (
     StopSignals,
     emit_event,
-    init_rclpy,
     overrides_to_parameters,
     refuse_parameter_changes,
-    shutdown,
 )
 
 __all__ = ["Player", "PlayerSettings", "PassStats", "main", "publisher_qos", "run",
@@ -142,7 +146,7 @@ class PassStats:
 
 
 def publisher_qos(
-    topic: str, recorded: Sequence[bag.OfferedQos], depth_override: int = 0, messages: int = 0
+    topic: str, recorded: Sequence[OfferedQos], depth_override: int = 0, messages: int = 0
 ) -> QoSProfile:
     """The QoS to republish ``topic`` (``messages`` of it) with.
 
@@ -203,7 +207,7 @@ class Player(Node):
     def __init__(self, *, parameter_overrides: Sequence[Parameter] | None = None) -> None:
         super().__init__("lpre_player", parameter_overrides=list(parameter_overrides or []))
         self.settings = self._declare_settings()
-        info = bag.read_info(self.settings.input, allow_truncated=False)
+        info = read_info(self.settings.input, allow_truncated=False)
         recorded = list(info.channels)
         topics = list(self.settings.topics) or recorded
         missing = [t for t in topics if t not in info.channels]
@@ -216,7 +220,7 @@ class Player(Node):
             topics.remove(interfaces.TOPIC_CLOCK)  # /clock comes from the log times instead
         self.topics = tuple(topics)
         self.messages = sorted(
-            bag.iter_raw(self.settings.input, self.topics), key=lambda m: m.log_time_ns
+            iter_raw(self.settings.input, self.topics), key=lambda m: m.log_time_ns
         )
         counts = Counter(m.topic for m in self.messages)
         depth = self.settings.history_depth
@@ -259,20 +263,24 @@ class Player(Node):
                 ("history_depth", 0),
             )
         }
+        declare_run_mode(self)
         if not input_path:
-            raise RecordingError("parameter input is required: the .mcap recording to replay")
-        return PlayerSettings(
-            input=Path(input_path),
-            topics=tuple(topics or ()),
-            clock=bool(values["clock"]),
-            rate=float(values["rate"]),
-            loop=bool(values["loop"]),
-            wait_for_subscribers=int(values["wait_for_subscribers"]),
-            wait_timeout_s=float(values["wait_timeout_s"]),
-            start_delay_s=float(values["start_delay_s"]),
-            linger_s=float(values["linger_s"]),
-            history_depth=int(values["history_depth"]),
-        )
+            raise ParameterError("parameter input is required: the .mcap recording to replay")
+        try:
+            return PlayerSettings(
+                input=Path(input_path),
+                topics=tuple(topics or ()),
+                clock=bool(values["clock"]),
+                rate=float(values["rate"]),
+                loop=bool(values["loop"]),
+                wait_for_subscribers=int(values["wait_for_subscribers"]),
+                wait_timeout_s=float(values["wait_timeout_s"]),
+                start_delay_s=float(values["start_delay_s"]),
+                linger_s=float(values["linger_s"]),
+                history_depth=int(values["history_depth"]),
+            )
+        except RecordingError as err:  # each of its checks is of one parameter
+            raise ParameterError(str(err)) from err
 
     def all_publishers(self) -> list[Publisher]:
         extra = [self.clock_publisher] if self.clock_publisher is not None else []
@@ -347,23 +355,15 @@ class Player(Node):
         return PassStats(published, clock_published, time.monotonic() - start_wall, span)
 
 
-def run(overrides: Mapping[str, Any] | None = None, ros_args: Sequence[str] | None = None) -> int:
-    """Replay as the parameters say; return the exit status (0 ok, 1 error).
-
-    ``overrides`` are parameter values that win over ``ros_args``.
-    """
-    stop = StopSignals()
-    init_rclpy("lpre_player", ros_args)
-    node: Player | None = None
+def _play(node: Player, stop: StopSignals) -> int:
+    """Wait for the subscribers, replay (again and again with ``loop``), linger."""
     executor = SingleThreadedExecutor()
-    status = 0
+    executor.add_node(node)
 
     def stopped() -> bool:
         return stop.asked or not rclpy.ok()
 
     try:
-        node = Player(parameter_overrides=overrides_to_parameters(overrides))
-        executor.add_node(node)
         emit_event(
             "ready",
             input=str(node.settings.input),
@@ -390,12 +390,26 @@ def run(overrides: Mapping[str, Any] | None = None, ros_args: Sequence[str] | No
         wait_acked(node.all_publishers(), _ACK_TIMEOUT_S)
         node.spin_for(executor, node.settings.linger_s, stopped)
         emit_event("done", passes=passes)
-    except RecordingError as err:
-        print(f"player: error: {err}", file=sys.stderr, flush=True)
-        status = 1
     finally:
-        shutdown(executor, node)
-    return status
+        executor.shutdown()
+    return EXIT_OK
+
+
+def run(overrides: Mapping[str, Any] | None = None, ros_args: Sequence[str] | None = None) -> int:
+    """Replay as the parameters say; return the exit status (0 ok, 1 error, 2 bad parameter).
+
+    ``overrides`` are parameter values that win over ``ros_args``. rclpy
+    installs no signal handlers: `StopSignals` decides how the replay ends.
+    """
+    stop = StopSignals()
+    return run_node(
+        "lpre_player",
+        partial(Player, parameter_overrides=overrides_to_parameters(overrides)),
+        partial(_play, stop=stop),
+        ["lpre_player", *(ros_args or [])],
+        failures=(RecordingError,),
+        signal_handlers=False,
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -9,7 +9,7 @@ simulation time for a message that holds none). A topic's channel is created
 at its first message, with the QoS its publishers offer and their type hash
 (as rosbag2 does). The current chunk goes to disk every ``flush_period_s`` of
 wall time, so a recorder killed with SIGKILL leaves a file readable up to the
-last flush (`lpre_plant.recording.bag.recover` completes it). SIGINT and SIGTERM
+last flush (`lpre_plant.recording.recovery.recover` completes it). SIGINT and SIGTERM
 finalise the file: the queued messages are taken, then the rosbag2 metadata
 record and the summary are written.
 
@@ -20,9 +20,11 @@ Parameters (``--ros-args --params-file FILE`` or ``-p name:=value``):
 * ``chunk_size`` (int, bytes, default 65536): chunk size of the MCAP writer;
 * ``flush_period_s`` (double, default 0.5): wall time between forced flushes, 0 = none;
 * ``history_depth`` (int, default 1000): keep-last depth of the subscriptions;
-* ``overwrite`` (bool, default false): replace an existing output file.
+* ``overwrite`` (bool, default false): replace an existing output file;
+* ``mode`` (string, lockstep | realtime): the graph's run mode, checked as in every node.
 
-They are fixed once the node runs; a later change is refused.
+They are fixed once the node runs; a later change is refused. A bad one ends
+the node at once with one line on stderr and exit status 2.
 
 Run: python -m lpre_plant.recording.recorder_node --ros-args -p output:=run.mcap
 (scripts/record.py wraps this with plain options). Prints JSON lines on
@@ -55,15 +57,24 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
-from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from lpre_plant import __version__
-from lpre_plant.errors import MessageError, RecordingError
+from lpre_plant.errors import MessageError, ParameterError, RecordingError
 from lpre_plant.graph import contract as interfaces
 from lpre_plant.graph.input_pump import InputPump, spin_until_quiet
-from lpre_plant.recording import bag
+from lpre_plant.graph.node_support import EXIT_FAILED, EXIT_OK, declare_run_mode, run_node
+from lpre_plant.recording.cdr import message_time_ns
+from lpre_plant.recording.layout import (
+    CLOCK_TYPE,
+    DEFAULT_CHUNK_SIZE,
+    INFINITE_NS,
+    VECTOR_TYPE,
+    msgtype_for,
+)
+from lpre_plant.recording.qos import OfferedQos
+from lpre_plant.recording.writer import BagSummary, BagWriter
 
 __all__ = [
     "DEFAULT_TOPICS",
@@ -71,18 +82,16 @@ __all__ = [
     "RecorderSettings",
     "StopSignals",
     "emit_event",
-    "init_rclpy",
     "main",
     "offered_qos",
     "overrides_to_parameters",
     "refuse_parameter_changes",
     "run",
-    "shutdown",
 ]
 
 #: /clock and every vector topic of the contract.
 DEFAULT_TOPICS: tuple[str, ...] = (interfaces.TOPIC_CLOCK, *interfaces.VECTOR_TOPICS)
-_MESSAGE_CLASSES = {bag.CLOCK_TYPE: Clock, bag.VECTOR_TYPE: Float64MultiArray}
+_MESSAGE_CLASSES = {CLOCK_TYPE: Clock, VECTOR_TYPE: Float64MultiArray}
 # After a stop is asked for: keep taking messages until none came for this long.
 _DRAIN_QUIET_S = 0.3
 _DRAIN_MAX_S = 2.0
@@ -98,7 +107,7 @@ class RecorderSettings:
 
     output: Path
     topics: tuple[str, ...] = DEFAULT_TOPICS
-    chunk_size_bytes: int = bag.DEFAULT_CHUNK_SIZE
+    chunk_size_bytes: int = DEFAULT_CHUNK_SIZE
     flush_period_s: float = 0.5
     history_depth: int = 1000
     overwrite: bool = False
@@ -113,7 +122,7 @@ class RecorderSettings:
         if len(set(self.topics)) != len(self.topics):
             raise RecordingError(f"parameter topics names a topic twice: {list(self.topics)}")
         for topic in self.topics:
-            bag.msgtype_for(topic)  # RecordingError for a topic outside the contract
+            msgtype_for(topic)  # RecordingError for a topic outside the contract
         if self.chunk_size_bytes < 1024:
             raise RecordingError(
                 f"parameter chunk_size must be >= 1024 bytes, got {self.chunk_size_bytes}"
@@ -127,16 +136,16 @@ class RecorderSettings:
             raise RecordingError(f"parameter history_depth must be >= 1, got {self.history_depth}")
 
 
-def offered_qos(profile: QoSProfile) -> bag.OfferedQos:
+def offered_qos(profile: QoSProfile) -> OfferedQos:
     """A publisher's QoS (from the graph) in rosbag2's words."""
 
     def word(policy: Any) -> str:
         return policy.name.lower()
 
     def ns(duration: Any) -> int:
-        return min(bag.INFINITE_NS, max(0, int(duration.nanoseconds)))
+        return min(INFINITE_NS, max(0, int(duration.nanoseconds)))
 
-    return bag.OfferedQos(
+    return OfferedQos(
         history=word(profile.history),
         depth=int(profile.depth),
         reliability=word(profile.reliability),
@@ -180,7 +189,7 @@ class Recorder(Node):
     def __init__(self, *, parameter_overrides: Sequence[Parameter] | None = None) -> None:
         super().__init__("lpre_recorder", parameter_overrides=list(parameter_overrides or []))
         self.settings = self._declare_settings()
-        self._writer = bag.BagWriter(
+        self._writer = BagWriter(
             self.settings.output,
             chunk_size=self.settings.chunk_size_bytes,
             overwrite=self.settings.overwrite,
@@ -192,7 +201,7 @@ class Recorder(Node):
         self.time_fallbacks = 0
         self.last_sim_ns = 0
         for topic in self.settings.topics:
-            msgtype = bag.msgtype_for(topic)
+            msgtype = msgtype_for(topic)
             self.create_subscription(
                 _MESSAGE_CLASSES[msgtype],
                 topic,
@@ -215,21 +224,25 @@ class Recorder(Node):
         flush = self.declare_parameter("flush_period_s", default.flush_period_s).value
         depth = self.declare_parameter("history_depth", default.history_depth).value
         overwrite = self.declare_parameter("overwrite", default.overwrite).value
+        declare_run_mode(self)
         if not output:
-            raise RecordingError("parameter output is required: the .mcap file to write")
-        return RecorderSettings(
-            output=Path(output),
-            topics=tuple(topics),
-            chunk_size_bytes=int(chunk),
-            flush_period_s=float(flush),
-            history_depth=int(depth),
-            overwrite=bool(overwrite),
-        )
+            raise ParameterError("parameter output is required: the .mcap file to write")
+        try:
+            return RecorderSettings(
+                output=Path(output),
+                topics=tuple(topics),
+                chunk_size_bytes=int(chunk),
+                flush_period_s=float(flush),
+                history_depth=int(depth),
+                overwrite=bool(overwrite),
+            )
+        except RecordingError as err:  # each of its checks is of one parameter
+            raise ParameterError(str(err)) from err
 
     def on_message(self, topic: str, msgtype: str, raw: bytes) -> None:
         """Log one serialized message at the simulation time it holds."""
         try:
-            log_ns = bag.message_time_ns(msgtype, raw)
+            log_ns = message_time_ns(msgtype, raw)
         except MessageError as err:
             self.get_logger().warning(f"{topic}: message holds no readable time ({err})")
             log_ns = None
@@ -249,7 +262,7 @@ class Recorder(Node):
         infos = self.get_publishers_info_by_topic(topic)
         profiles = [offered_qos(info.qos_profile) for info in infos]
         if not profiles:  # the publisher left already: say what the contract offers
-            profiles = [bag.OfferedQos.from_spec(interfaces.qos_for(topic))]
+            profiles = [OfferedQos.from_spec(interfaces.qos_for(topic))]
         hashes = {str(getattr(info, "topic_type_hash", "")) for info in infos}
         hashes.discard("")
         type_hash = hashes.pop() if len(hashes) == 1 else None
@@ -264,7 +277,7 @@ class Recorder(Node):
         spin_until_quiet(lambda: pump.spin_once(0.02), lambda: sum(self.received.values()),
                          _DRAIN_QUIET_S, _DRAIN_MAX_S)
 
-    def close(self) -> bag.BagSummary:
+    def close(self) -> BagSummary:
         """Finalise the recording (metadata record, summary); idempotent."""
         if self._writer.closed:
             return self._writer.close()
@@ -307,38 +320,16 @@ class StopSignals:
         self.asked = True
 
 
-def init_rclpy(name: str, ros_args: Sequence[str] | None) -> None:
-    """``rclpy.init`` with ``ros_args`` and without rclpy's signal handlers."""
-    rclpy.init(args=[name, *(ros_args or [])], signal_handler_options=SignalHandlerOptions.NO)
-
-
-def shutdown(executor: SingleThreadedExecutor, node: Node | None) -> None:
-    """End a node's run: the executor, the node (if it was made), then rclpy."""
-    executor.shutdown()
-    if node is not None:
-        node.destroy_node()
-    rclpy.shutdown()
-
-
 def overrides_to_parameters(overrides: Mapping[str, Any] | None) -> list[Parameter]:
     """Parameter objects for ``{name: value}`` (the type follows the value)."""
     return [Parameter(name, value=value) for name, value in (overrides or {}).items()]
 
 
-def run(overrides: Mapping[str, Any] | None = None, ros_args: Sequence[str] | None = None) -> int:
-    """Record until SIGINT or SIGTERM; return the exit status (0 ok, 1 error).
-
-    ``overrides`` are parameter values that win over ``ros_args`` (e.g.
-    ``["--ros-args", "--params-file", "rec.yaml"]``).
-    """
-    stop = StopSignals()
-    init_rclpy("lpre_recorder", ros_args)
-    node: Recorder | None = None
+def _record(node: Recorder, stop: StopSignals) -> int:
+    """Record until SIGINT or SIGTERM, take the queued messages, finalise the file."""
     executor = SingleThreadedExecutor()
-    status = 0
+    executor.add_node(node)
     try:
-        node = Recorder(parameter_overrides=overrides_to_parameters(overrides))
-        executor.add_node(node)
         # every recorded topic is served from a bare wait set (about a third of
         # the executor's cost per message); timers and services by the executor
         pump = InputPump(node, executor, batch_s=_BATCH_S)
@@ -355,18 +346,38 @@ def run(overrides: Mapping[str, Any] | None = None, ros_args: Sequence[str] | No
             received=node.received,
             time_fallbacks=node.time_fallbacks,
         )
-    except RecordingError as err:
-        print(f"recorder: error: {err}", file=sys.stderr, flush=True)
-        status = 1
     finally:
-        if node is not None:
-            try:
-                node.close()  # a no-op after a clean close; finalises after an error
-            except (RecordingError, OSError) as err:
-                print(f"recorder: error closing the recording: {err}", file=sys.stderr)
-                status = status or 1
-        shutdown(executor, node)
-    return status
+        executor.shutdown()
+    return EXIT_OK
+
+
+def _finalise(node: Recorder) -> int | None:
+    """Close the recording: a no-op after a clean close; finalises it after an error."""
+    try:
+        node.close()
+    except (RecordingError, OSError) as err:
+        print(f"lpre_recorder: error closing the recording: {err}", file=sys.stderr)
+        return EXIT_FAILED
+    return None
+
+
+def run(overrides: Mapping[str, Any] | None = None, ros_args: Sequence[str] | None = None) -> int:
+    """Record until SIGINT or SIGTERM; return the exit status (0 ok, 1 error, 2 bad parameter).
+
+    ``overrides`` are parameter values that win over ``ros_args`` (e.g.
+    ``["--ros-args", "--params-file", "rec.yaml"]``). rclpy installs no signal
+    handlers: `StopSignals` decides how the recording ends.
+    """
+    stop = StopSignals()
+    return run_node(
+        "lpre_recorder",
+        partial(Recorder, parameter_overrides=overrides_to_parameters(overrides)),
+        partial(_record, stop=stop),
+        ["lpre_recorder", *(ros_args or [])],
+        on_stop=_finalise,
+        failures=(RecordingError,),
+        signal_handlers=False,
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -34,7 +34,6 @@ import daqp
 import numpy as np
 import scipy.linalg
 
-from lpre_controller.errors import SolverError
 from lpre_controller.mpc.offset_free import TargetShift
 from lpre_controller.mpc.problem import MPCProblem
 from lpre_controller.mpc.solution import MPCSolution, terminal_values
@@ -666,9 +665,3 @@ class FastSolver:
                            iterations=iters, success=False, accurate=False,
                            status_text=f"DAQP: {text}", path="daqp", n_cuts=n_cuts)
 
-
-def require(sol: MPCSolution) -> MPCSolution:
-    """Raise SolverError unless the solve succeeded."""
-    if not sol.success:
-        raise SolverError(f"MPC {sol.path}: {sol.status_text}")
-    return sol
