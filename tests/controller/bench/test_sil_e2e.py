@@ -63,7 +63,7 @@ def test_sil_refuses_an_infeasible_setpoint_before_starting_any_node(ros_env, tm
 def test_nominal_start_option_reaches_the_nodes(ros_env, tmp_path):
     """--start nominal at the minimum point: the run starts from the nominal start
     (p_CC 1.049 at 1.5 s), not from the start towards 0.7 (0.805)."""
-    from lpre_plant.recording.bag import read_vectors
+    from lpre_plant.recording.reader import read_vectors
 
     p0 = {}
     for start in ("reference", "nominal"):
@@ -85,7 +85,7 @@ def _sil(env, out: Path, seed: int, *extra: str) -> subprocess.Popen:
 
 
 def test_same_seed_gives_the_same_recording(ros_env, tmp_path):
-    from lpre_plant.recording.bag import read_vectors
+    from lpre_plant.recording.reader import read_vectors
 
     series = []
     for i in range(2):
@@ -125,7 +125,7 @@ def test_killing_a_node_stops_the_graph_and_keeps_the_recording(ros_env, tmp_pat
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)  # every node is gone
         assert name
-    from lpre_plant.recording.bag import read_vectors
+    from lpre_plant.recording.reader import read_vectors
 
     rec = read_vectors(out / "run.mcap")
     assert len(rec["/lpre/state"].t) > 10
@@ -134,7 +134,7 @@ def test_killing_a_node_stops_the_graph_and_keeps_the_recording(ros_env, tmp_pat
 def test_controller_replayed_from_a_recording_repeats_its_commands(ros_env, tmp_path):
     """Replay-in-the-loop: the controller node alone, fed the recorded reference and
     states by the player, publishes the recorded commands."""
-    from lpre_plant.recording.bag import read_vectors
+    from lpre_plant.recording.reader import read_vectors
 
     rec_dir = tmp_path / "rec"
     proc = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "sil.py"), "--controller",
@@ -154,7 +154,7 @@ def test_controller_replayed_from_a_recording_repeats_its_commands(ros_env, tmp_
     ctrl = py("-m", "lpre_controller.controller_node", "--ros-args", "-p", "controller:=mpc",
               "-p", "seed:=2")
     probe_out = tmp_path / "probe.json"
-    probe = py(ROOT / "tests" / "graph_probe.py", probe_out, "--seconds", "60",
+    probe = py(HELPERS / "graph_probe.py", probe_out, "--seconds", "60",
                "--stop-after-commands", str(len(recorded.t)))
     try:
         ref = py(ROOT / "scripts" / "replay.py", bag, "--topics", "/lpre/reference",
@@ -177,7 +177,7 @@ def test_controller_replayed_from_a_recording_repeats_its_commands(ros_env, tmp_
 
 
 def test_realtime_run_is_paced_by_the_wall_clock_and_counts_deadline_misses(ros_env, tmp_path):
-    from lpre_plant.recording.bag import read_vectors
+    from lpre_plant.recording.reader import read_vectors
 
     out = tmp_path / "rt"
     proc = _sil(ros_env, out, -1, "--realtime", "--t-end", "2.0")
@@ -206,7 +206,7 @@ def test_throttle_profile_through_the_graph(ros_env, tmp_path):
     reference; the MPC follows: every limit holds from 1.9 s, the plateaus at 0.7
     and back at 1.0 end within 0.1 % in p_CC, the 1.2 plateau (A_VGH at full
     opening) within 1.5 %."""
-    from lpre_plant.recording.bag import read_vectors
+    from lpre_plant.recording.reader import read_vectors
 
     out = tmp_path / "thr"
     res = subprocess.run([sys.executable, str(ROOT / "scripts" / "sil.py"), "--controller", "mpc",

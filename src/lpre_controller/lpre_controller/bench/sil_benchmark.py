@@ -1,0 +1,147 @@
+"""Benchmark of the multi-process SIL graph against the in-process loop.
+
+`sil_benchmark_rows` runs the nominal lockstep case with all processes and the
+recorder through the launcher (scripts/sil.py, given as a command), and the
+same run in process, and tabulates: launch-to-ready time, wall time of the
+1.5 s continuous phase, real-time factor, where the plant's time goes
+(integration, publishing, waiting for the graph), the CPU each node process
+spends in the phase and the controller's solve time.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import statistics
+import subprocess
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from lpre_controller.bench.closed_loop import run_closed_loop
+from lpre_controller.bench.operating_points import NOMINAL_SETPOINT, RUN_END_S, RUN_START_S
+from lpre_controller.registry import build_controller
+
+__all__ = ["parse_plant_log", "process_cpu_s", "one_graph_run", "in_process_run",
+           "sil_benchmark_rows"]
+
+STAMP = re.compile(r"^\[\w+\] \[(\d+\.\d+)\] \[lpre_plant\]: (.*)$")
+#: The node processes whose CPU in the phase is tabulated, in the table's order.
+NODES = ("plant", "controller", "conversion", "actuator", "recorder", "preproc")
+
+
+def parse_plant_log(text: str) -> dict[str, float]:
+    """From the plant node's log: the epoch of its "ready:", the wall time of the run
+    and its time split (integration, publishing, waiting) [s]."""
+    out: dict[str, float] = {}
+    for line in text.splitlines():
+        m = STAMP.match(line)
+        if not m:
+            continue
+        t, msg = float(m.group(1)), m.group(2)
+        if msg.startswith("ready:"):
+            out["ready_epoch"] = t
+        elif msg.startswith("done:"):
+            out["wall_s"] = float(re.search(r"simulated in ([\d.]+) s wall", msg).group(1))
+        elif msg.startswith("time split:"):
+            vals = [float(v) for v in re.findall(r"([\d.]+) s", msg)]
+            out["integration_s"], out["publishing_s"], out["waiting_s"] = vals[:3]
+    return out
+
+
+def process_cpu_s(pid: int) -> float | None:
+    """User + system CPU time [s] of a live process (Linux /proc), None once it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (FileNotFoundError, ProcessLookupError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def one_graph_run(launcher: Sequence[str], controller: str, out: Path,
+                  cwd: Path) -> dict[str, float]:
+    """One launcher run; also the CPU each node process spends from the plant's
+    "ready" to the end of the continuous phase (sampled from /proc every 20 ms).
+    RuntimeError with the launcher's output when it fails."""
+    launch = time.time()
+    proc = subprocess.Popen([*launcher, "--controller", controller, "--point", "nominal",
+                             "--out", str(out), "--no-report"],
+                            cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    at_ready: dict[str, float] = {}
+    last: dict[str, float] = {}
+    plant_log_path = out / "logs" / "plant.log"
+    while proc.poll() is None:
+        pids_file = out / "pids.json"
+        try:
+            pids = json.loads(pids_file.read_text()) if pids_file.exists() else {}
+        except json.JSONDecodeError:  # being written
+            pids = {}
+        log = plant_log_path.read_text() if plant_log_path.exists() else ""
+        if "done:" not in log:
+            for name, pid in pids.items():
+                cpu = process_cpu_s(pid)
+                if cpu is None:
+                    continue
+                if "ready:" in log:
+                    at_ready.setdefault(name, cpu)
+                last[name] = cpu
+        time.sleep(0.02)
+    text = proc.stdout.read()
+    if proc.returncode != 0:
+        raise RuntimeError(f"sil.py failed:\n{text}")
+    info = parse_plant_log(plant_log_path.read_text())
+    info["launch_to_ready_s"] = info["ready_epoch"] - launch
+    for name, cpu in last.items():
+        if name in at_ready:
+            info[f"cpu_{name}_s"] = cpu - at_ready[name]
+    return info
+
+
+def in_process_run(controller: str) -> tuple[float, float]:
+    """(wall time, total solve time) [s] of the same nominal run in process."""
+    from lpre_preproc.equilibrium import build_preprocessor
+
+    ref = build_preprocessor().solve(NOMINAL_SETPOINT)
+    run = run_closed_loop(build_controller(controller), ref.x_r, ref.u_r)
+    solve = float(np.sum([s.solve_time_ms for s in run.status])) / 1e3
+    return run.wall_s, solve
+
+
+def sil_benchmark_rows(launcher: Sequence[str], controller: str, repeat: int,
+                       cwd: Path) -> list[str]:
+    """The benchmark's markdown table: `repeat` graph runs (medians) and one in process."""
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(repeat):
+            runs.append(one_graph_run(launcher, controller, Path(tmp) / f"run{i}", cwd))
+    ip_wall, ip_solve = in_process_run(controller)
+
+    def med(key: str) -> float:
+        return statistics.median(r[key] for r in runs)
+
+    sim = RUN_END_S - RUN_START_S
+    head = f"{controller}, nominal, lockstep, recorder on (median of {repeat})"
+    rows = [
+        f"| {head} | value |",
+        "|---|---|",
+        f"| launch to ready [s] | {med('launch_to_ready_s'):.2f} |",
+        f"| wall time of the 1.5 s continuous phase [s] | {med('wall_s'):.3f} |",
+        f"| real-time factor | {sim / med('wall_s'):.2f} |",
+        f"| plant integration [s] | {med('integration_s'):.3f} |",
+        f"| plant publishing /clock, state, outputs [s] | {med('publishing_s'):.3f} |",
+        f"| plant waiting for controller, conversion, actuator [s] | {med('waiting_s'):.3f} |",
+        f"| of which controller solves (in-process measure) [s] | {ip_solve:.3f} |",
+    ]
+    for name in NODES:
+        key = f"cpu_{name}_s"
+        if all(key in r for r in runs):
+            rows.append(f"| CPU of the {name} process during the phase [s] | {med(key):.3f} |")
+    rows += [
+        f"| in-process run, same case [s] | {ip_wall:.3f} |",
+        f"| graph / in-process wall ratio | {med('wall_s') / ip_wall:.1f} |",
+    ]
+    return rows

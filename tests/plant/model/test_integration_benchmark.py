@@ -1,0 +1,22 @@
+"""The plant-integration benchmark's replay: the same angles give the same states."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lpre_plant.model.integration_benchmark import replay
+from lpre_plant.model.open_loop_run import run_open_loop
+from lpre_plant.model.plant import build_plant
+
+
+def test_replay_resets_the_plant_and_repeats_the_open_loop_run():
+    plant = build_plant()
+    run = run_open_loop(plant, 0.2)
+
+    wall_a, x_a = replay(plant, run.alpha)
+    wall_b, x_b = replay(plant, run.alpha)
+
+    assert x_a.shape == (len(run.alpha), 12)
+    assert wall_a > 0.0 and wall_b > 0.0
+    assert np.array_equal(x_a, x_b)
+    assert np.all(np.isfinite(x_a))
