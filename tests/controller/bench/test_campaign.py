@@ -1,73 +1,49 @@
-"""Campaign runner: executors, summary, and a small campaign on Dask and on a process pool.
+"""Campaign runs (lpre_controller.bench.campaign): specs, holding, summary, and one run
+scored both ways.
 
-The end-to-end tests run scripts/campaign.py's main() on 4 seeds with a short
-window (t_end 1.7 s): once on a local Dask cluster on loopback (two worker
-processes), once on the default process pool, and on the first two seeds in
-this process, and check that all give the same runs bit for bit.
+The last test runs one short nominal closed loop in process, writes the same
+run's messages into an MCAP file laid out as the recorder lays them out, scores
+that file through the recording path (scripts/report.py's
+`lpre_plant.evaluation.report.report_recording`) and checks that the KPIs are
+those of the in-process scoring, exactly. The campaign on Dask, a process pool
+and in this process is in test_campaign_report.py.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import math
+from pathlib import Path
 
+import numpy as np
 import pytest
+from rclpy.serialization import serialize_message
 
 from lpre_controller.bench.campaign import (
     RunResult,
     RunSpec,
-    SerialExecutor,
     campaign_specs,
+    digest,
     distribution,
     holds_from,
-    make_executor,
+    reference_for,
     run_campaign,
+    run_one,
     sil_command,
     summarise,
 )
+from lpre_controller.bench.closed_loop import ClosedLoopRun, run_closed_loop
+from lpre_controller.bench.executors import SerialExecutor
 from lpre_controller.errors import ControllerError
-
-N_RUNS, T_END = 4, 1.7
-
-
-@pytest.fixture(scope="module")
-def campaign_script(repo_root):
-    """scripts/campaign.py imported as a module."""
-    spec = importlib.util.spec_from_file_location("lpre_campaign_script",
-                                                  repo_root / "scripts" / "campaign.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
+from lpre_controller.registry import build_controller
+from lpre_plant.evaluation.report import report_recording
+from lpre_plant.graph import contract as itf
+from lpre_plant.model.nlss import engine_scaling
+from lpre_plant.model.parameters import build_engine
+from lpre_plant.recording.layout import msgtype_for
+from lpre_plant.recording.qos import OfferedQos
+from lpre_plant.recording.writer import BagWriter
 
 # --- pieces ----------------------------------------------------------------------
-
-
-def _square(v: int) -> int:
-    return v * v
-
-
-def test_serial_executor_keeps_order_and_indices():
-    with SerialExecutor() as ex:
-        got = list(ex.map_unordered(_square, [3, 1, 2]))
-    assert got == [(0, 9), (1, 1), (2, 4)]
-
-
-def test_process_executor_returns_every_index():
-    with make_executor("process", workers=2) as ex:
-        got = dict(ex.map_unordered(_square, list(range(6))))
-    assert got == {i: i * i for i in range(6)}
-
-
-@pytest.mark.parametrize(("kwargs", "match"), [
-    ({"kind": "threads"}, "unknown executor 'threads'"),
-    ({"kind": "dask"}, "needs a scheduler address"),
-    ({"kind": "process", "workers": 0}, "workers must be >= 1"),
-], ids=["unknown-kind", "dask-without-address", "zero-workers"])
-def test_make_executor_errors(kwargs, match):
-    with pytest.raises(ControllerError, match=match):
-        make_executor(**kwargs)
 
 
 @pytest.mark.parametrize(("args", "match"), [
@@ -158,86 +134,44 @@ def test_run_campaign_puts_results_in_spec_order():
     assert all(not r.ok and "no-such-controller" in r.error for r in results)
 
 
-# --- end to end: Dask on loopback and a process pool ------------------------------
+# --- one run, scored in process and from its recording ---------------------------
 
 
-@pytest.fixture(scope="module")
-def dask_and_pool_runs(campaign_script, tmp_path_factory):
-    distributed = pytest.importorskip("distributed")
-    base = tmp_path_factory.mktemp("campaign")
-    common = ["-n", str(N_RUNS), "--controller", "mpc", "--t-end", str(T_END),
-              "--seed0", "7", "--no-progress"]
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  host="127.0.0.1", dashboard_address=None) as cluster:
-        rc_dask = campaign_script.main([*common, "--out", str(base / "dask"),
-                                        "--scheduler", cluster.scheduler_address])
-    rc_pool = campaign_script.main([*common, "--out", str(base / "pool"), "--workers", "2",
-                                    "--no-plots"])
-    rc_serial = campaign_script.main([*common[:1], "2", *common[2:], "--out",
-                                      str(base / "serial"), "--serial", "--no-plots"])
-    assert rc_serial == 0
-    return base, rc_dask, rc_pool
+def _write_recording(path: Path, run: ClosedLoopRun, x_r, u_r) -> Path:
+    """The run's messages as the recorder writes them: each vector packed by the graph
+    contract, logged at its simulation time (data[0]); the reference latched first."""
+    topics = (itf.TOPIC_REFERENCE, itf.TOPIC_STATE, itf.TOPIC_SECTIONS_CMD, itf.TOPIC_ANGLES)
+
+    def put(writer: BagWriter, topic: str, t: float, values) -> None:
+        msg = itf.pack(t, values, itf.VECTOR_TOPICS[topic].names)
+        writer.write(topic, round(t * 1e9), serialize_message(msg))
+
+    with BagWriter(path) as writer:
+        for topic in topics:
+            writer.add_topic(topic, msgtype_for(topic), [OfferedQos.from_spec(itf.qos_for(topic))])
+        put(writer, itf.TOPIC_REFERENCE, 0.0, np.concatenate([x_r, u_r]))
+        commands = dict(zip(run.t_ctrl.tolist(), run.u_cmd, strict=True))
+        for k, t in enumerate(run.t.tolist()):
+            if t in commands:  # the controller's command of this tick, then the state
+                put(writer, itf.TOPIC_SECTIONS_CMD, t, commands[t])
+            put(writer, itf.TOPIC_STATE, t, run.x[k])
+            if k < len(run.alpha):
+                put(writer, itf.TOPIC_ANGLES, t, run.alpha[k])
+    return path
 
 
-def _summary(path):
-    return json.loads((path / "summary.json").read_text())
-
-
-def test_dask_campaign_writes_summary_and_plots(dask_and_pool_runs):
-    base, rc, _ = dask_and_pool_runs
-    assert rc == 0
-    s = _summary(base / "dask")
-    assert s["executor"] == "dask" and s["workers"] == 2
-    assert s["n_runs"] == N_RUNS and s["n_failed_runs"] == 0
-    assert 0.0 <= s["constraint_hold_rate"] <= 1.0
-    assert s["constraint_hold_rate"] == pytest.approx(s["n_holding"] / N_RUNS)
-    assert [r["seed"] for r in s["runs"]] == [7, 8, 9, 10]
-    for key in ("settling_time_s", "overshoot_pct", "constraints_verified_s",
-                "static_error_pct.p_CC", "static_error_pct.MR_PI"):
-        d = s["kpis"][key]
-        assert d["n"] + d["n_undefined"] == N_RUNS
-        if d["n"]:
-            assert d["min"] <= d["p5"] <= d["p50"] <= d["p95"] <= d["max"]
-            assert math.isfinite(d["mean"]) and d["std"] >= 0.0
-    assert len(s["worst_runs"]) == N_RUNS
-    assert all(r["sil_command"].startswith("scripts/sil.py --controller mpc --setpoint ")
-               for r in s["worst_runs"])
-    assert s["t_end_s"] == T_END
-    assert len(s["source"]["commit"]) == 40
-    for name in ("histograms.png", "envelope.png", "runs.json"):
-        assert (base / "dask" / name).stat().st_size > 0
-
-
-def test_pool_dask_and_serial_give_identical_runs(dask_and_pool_runs):
-    base, _, rc = dask_and_pool_runs
-    assert rc == 0
-    dask_runs = _summary(base / "dask")["runs"]
-    pool = _summary(base / "pool")
-    assert pool["executor"] == "process"
-    assert pool["runs"] == dask_runs  # same seeds, same digests and KPIs, bit for bit
-    # and in this process, one by one (the first two seeds)
-    assert _summary(base / "serial")["runs"] == dask_runs[:2]
-    assert all(len(r["digest"]) == 64 for r in dask_runs)
-    assert not (base / "pool" / "histograms.png").exists()
-
-
-@pytest.mark.parametrize(("extra", "match"), [
-    (["-n", "0"], "-n must be at least 1"),
-    (["-n", "2", "--serial", "--local-cluster", "2"], "exclude each other"),
-    (["-n", "2", "--local-cluster", "0"], "--local-cluster must be at least 1"),
-    (["-n", "2", "--t-end", "1.5"], "--t-end must lie in"),
-], ids=["no-runs", "serial-and-cluster", "empty-cluster", "window"])
-def test_cli_rejects_bad_arguments(campaign_script, tmp_path, capsys, extra, match):
-    with pytest.raises(SystemExit) as exc:
-        campaign_script.main([*extra, "--controller", "mpc", "--out", str(tmp_path)])
-    assert exc.value.code == 2
-    assert match in capsys.readouterr().err
-
-
-def test_unreachable_scheduler_exits_2(campaign_script, tmp_path, capsys):
-    pytest.importorskip("distributed")
-    rc = campaign_script.main(["-n", "1", "--controller", "mpc", "--out", str(tmp_path),
-                               "--scheduler", "tcp://127.0.0.1:9", "--scheduler-timeout", "1",
-                               "--no-progress"])
-    assert rc == 2
-    assert "cannot reach the Dask scheduler" in capsys.readouterr().err
+def test_a_run_scored_in_process_and_from_its_recording_gives_identical_kpis(tmp_path):
+    spec = RunSpec("mpc", t_end_s=1.7)
+    in_process = run_one(spec)
+    assert in_process.ok, in_process.error
+    x_r, u_r = reference_for(spec.setpoint)
+    run = run_closed_loop(build_controller(spec.controller), x_r, u_r, spec.config(u_r))
+    assert digest(run.x) == in_process.digest  # the same run, bit for bit
+    path = _write_recording(tmp_path / "run.mcap", run, x_r, u_r)
+    report = report_recording(path, engine_scaling(build_engine()), tmp_path / "report")
+    recorded = json.loads((tmp_path / "report" / "kpis.json").read_text())
+    assert recorded.pop("source")["u_topic"] == itf.TOPIC_SECTIONS_CMD
+    # exact: the recording holds the same floats, and the reference's x_r flows give
+    # the nominal mixture ratios to the last bit
+    assert report.kpis.as_dict() == in_process.kpis
+    assert recorded == in_process.kpis

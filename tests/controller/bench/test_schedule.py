@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pytest
 
@@ -192,30 +190,6 @@ def test_constant_schedule_reproduces_run_closed_loop():
     b = run_closed_loop(build_controller("mpc"), np.ones(12), np.ones(5), cfg)
     assert np.array_equal(a.x, b.x) and np.array_equal(a.u_cmd, b.u_cmd)
     assert a.relinearised.sum() == 1  # only the start
-
-
-def test_throttle_script_short_ramp(repo_root, tmp_path):
-    """A short ramp 1.0 -> 0.95 right after 1.6 s: the script runs, writes its files,
-    the tracked setpoint respects the rate limit and the MPC re-linearises along it."""
-    spec = importlib.util.spec_from_file_location("lpre_throttle_script",
-                                                  repo_root / "scripts" / "throttle.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    rc = mod.main(["--out", str(tmp_path), "--controllers", "mpc", "--profile",
-                   "1.6:1,1.7:0.95,2.0:0.95", "--t-end", "2.0", "--grid-step", "0.05",
-                   "--rate", "0.5"])
-    assert rc == 0
-    import json
-
-    doc = json.loads((tmp_path / "throttle.json").read_text())
-    res = doc["results"]["mpc"]
-    assert doc["grid_p_CC_r"] == [0.95, 1.0]
-    assert res["relinearisations"] >= 5
-    assert res["failed_steps"] == 0
-    assert [p["p_CC_r"] for p in res["plateaus"]] == [0.95]
-    for name in ("throttle_tracking.png", "throttle_constraints.png", "throttle_map.png",
-                 "throttle.md"):
-        assert (tmp_path / name).stat().st_size > 0
 
 
 def test_setpoint_limiter_moves_at_the_rate_and_is_due_every_dp():

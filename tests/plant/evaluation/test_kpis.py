@@ -1,45 +1,30 @@
-"""KPIs (lpre_plant.evaluation.kpis) and the array part of scripts/report.py on known signals.
+"""KPIs (lpre_plant.evaluation.kpis.compute_kpis) on known signals.
 
-The synthetic runs use a hand-made Scaling whose nominal flows give exactly
-the nominal mixture ratios (MR_CC = 6, MR_GG = 1, MR_PI = 5.25), so a state of
-ones is on the setpoint and each test perturbs one column with a known effect.
-The MCAP side of report.py (lpre_plant.recording.bag) is left to the graph's end-to-end
-tests; here its adapter is fed series objects of the read_vectors shape.
+The synthetic runs (tests/helpers/kpi_signals.py) use a hand-made Scaling whose
+nominal flows give exactly the nominal mixture ratios (MR_CC = 6, MR_GG = 1,
+MR_PI = 5.25), so a state of ones is on the setpoint and each test perturbs
+one column with a known effect.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
 import math
-import sys
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from kpi_signals import DT, I_PCC, I_VCO, I_VGH, I_VGO, I_WH, NOMINAL, toy_scaling
+from kpi_signals import on_setpoint_run as run
 from lpre_plant.errors import KpiError
 from lpre_plant.evaluation.kpis import STATIC_ERROR_KEYS, KpiWindow, compute_kpis
 from lpre_plant.model.scaling import Scaling
 
-I_WH, I_PCC, I_VCH, I_VCO, I_VGH, I_VGO = 0, 2, 7, 8, 9, 10
-NOMINAL = (1.0, 5.25, 6.0, 1.0)  # p_CC_r, MR_PI_r, MR_CC_r, MR_GG_r
-DT = 1e-3
-
 
 @pytest.fixture(scope="module")
 def scaling() -> Scaling:
-    # flows [kg/s]: MR_CC = 102/17 = 6, MR_GG = 3/3 = 1, MR_PI = 105/20 = 5.25
-    x_nom = np.ones(12)
-    x_nom[[I_VCH, I_VCO, I_VGH, I_VGO]] = [17.0, 102.0, 3.0, 3.0]
-    return Scaling(x_nominal=x_nom, area_nominal_m2=np.ones(5))
-
-
-def run(t0: float = 1.5, t1: float = 3.0, dt: float = DT):
-    """Time grid and an on-setpoint trajectory (x = 1, u = 1) to perturb."""
-    t = np.round(np.arange(t0, t1 + dt / 2, dt), 12)
-    return t, np.ones((len(t), 12)), np.ones((len(t), 5))
+    return toy_scaling()
 
 
 # --- settling time ---------------------------------------------------------------
@@ -330,185 +315,3 @@ def test_wrong_rate_shape_raises(scaling):
     t, x, u = run()
     with pytest.raises(KpiError, match=r"u_rate must have shape"):
         compute_kpis(t, x, u, scaling, NOMINAL, u_rate=np.zeros((len(t), 4)))
-
-
-# --- scripts/report.py: the array part -------------------------------------------
-
-
-@pytest.fixture(scope="module")
-def report(repo_root):
-    """scripts/report.py imported as a module (it is a script, not a package)."""
-    spec = importlib.util.spec_from_file_location("lpre_report", repo_root / "scripts" /
-                                                  "report.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up by name
-    spec.loader.exec_module(module)
-    yield module
-    del sys.modules[spec.name]
-
-
-def recorded_run(report, u_max_until: float = 1.9):
-    """States every 1 ms from 1.4 s, commands every 10 ms from 1.5 s.
-
-    A_VGC is commanded above its bound (1.507) until u_max_until.
-    """
-    t_x, x, _ = run(t0=1.4)
-    t_u = np.round(np.arange(1.5, 3.0 + 1e-9, 0.01), 12)
-    u = np.ones((len(t_u), 5))
-    u[t_u < u_max_until, 4] = 1.6
-    return report.RunArrays(t_x_s=t_x, x=x, t_u_s=t_u, u=u, setpoint=np.array(NOMINAL))
-
-
-def test_report_holds_commands_onto_the_state_times(report, scaling):
-    # rates off: the 1.6 -> 1.0 step at 1.9 s would also break the A_VGC rate limit
-    r = report.report_from_arrays(recorded_run(report), scaling, check_rates=False)
-    assert r.t_s[0] == pytest.approx(1.5)  # states before the first command are dropped
-    assert r.u.shape == (len(r.t_s), 5)
-    i = int(np.searchsorted(r.t_s, 1.895))
-    assert r.u[i, 4] == 1.6 and r.u[i + 5, 4] == 1.0  # 1.895 holds 1.89, 1.900 holds 1.90
-    assert 1.9 - DT <= r.kpis.constraints_verified_s <= 1.9
-    assert r.kpis.time_violated_s["A_VGC"] == pytest.approx(0.4, abs=1e-9)
-    assert r.files == ()
-
-
-def test_report_writes_kpis_json_and_the_plots(report, scaling, tmp_path):
-    r = report.report_from_arrays(recorded_run(report), scaling, out_dir=tmp_path / "run",
-                                  check_rates=False)
-    names = sorted(p.name for p in r.files)
-    assert names == sorted(["kpis.json"] + [f"{n}.png" for n in report.PLOT_NAMES])
-    doc = json.loads((tmp_path / "run" / "kpis.json").read_text())
-    assert {"settling_time_s", "overshoot_pct", "constraints_verified_s"} <= doc.keys()
-    assert list(doc["static_error_pct"]) == list(STATIC_ERROR_KEYS)
-    assert doc["source"] == {"check_rates": False, "samples": 1501}
-    for path in r.files:
-        if path.suffix == ".png":
-            assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", path.name
-
-
-def test_report_checks_command_rates_unless_told_not_to(report, scaling):
-    # A_VGC commanded 1.0 -> 1.3 (inside its bound) in one 10 ms step at 2 s: 30 /s,
-    # ten times its 3.014 /s sectional velocity limit
-    step = recorded_run(report, u_max_until=0.0)
-    step.u[step.t_u_s >= 2.0, 4] = 1.3
-    plain = report.report_from_arrays(step, scaling, check_rates=False)
-    rated = report.report_from_arrays(step, scaling)
-    assert plain.kpis.constraints_always_held
-    assert rated.kpis.worst_violation["rate_VGC"] == pytest.approx(30.0 - 3.01406584, rel=1e-6)
-    assert rated.kpis.time_violated_s["rate_VGC"] == pytest.approx(0.01, abs=1e-9)
-    assert 2.0 < rated.kpis.constraints_verified_s <= 2.01
-
-
-@pytest.mark.parametrize(
-    ("change", "match"),
-    [
-        pytest.param({"u": np.ones((151, 4))}, r"sections must be \(M, 5\)", id="u-4-columns"),
-        pytest.param({"t_x_s": np.linspace(0.0, 1.0, 1601)}, "fewer than 2 state samples",
-                     id="states-before-commands"),
-        pytest.param({"x": np.ones((1601, 11))}, r"states must be \(N, 12\)", id="x-11-columns"),
-        pytest.param({"t_u_s": np.linspace(3.0, 1.5, 151)}, "must not decrease",
-                     id="commands-backwards"),
-    ],
-)
-def test_report_rejects_bad_arrays(report, scaling, change, match):
-    bad = dataclasses.replace(recorded_run(report), **change)
-    with pytest.raises(KpiError, match=match):
-        report.report_from_arrays(bad, scaling)
-
-
-@pytest.mark.parametrize(("p_cc_r", "mr_scale"), [(1.0, 1.0), (0.7, 1.02)],
-                         ids=["nominal", "minimum-rich"])
-def test_setpoint_from_reference_uses_the_x_r_flows(report, scaling, p_cc_r, mr_scale):
-    x_r = np.ones(17)
-    x_r[I_PCC], x_r[I_VCO] = p_cc_r, mr_scale
-    sp = report.setpoint_from_reference(x_r, scaling)
-    expected = (p_cc_r, (102.0 * mr_scale + 3.0) / 20.0, 6.0 * mr_scale, 1.0)
-    np.testing.assert_allclose(sp, expected, rtol=1e-12)
-
-
-def _series(t, data, names):
-    return SimpleNamespace(t=np.asarray(t, float), data=np.asarray(data, float),
-                           names=tuple(names))
-
-
-def _topics(report, with_cmd=True, with_reference=True, angle_names=None):
-    from lpre_plant.graph import contract as itf
-    from lpre_plant.model.valves import nominal_angles
-
-    t = np.round(np.arange(1.5, 3.0 + 1e-9, 0.01), 12)
-    n = len(t)
-    topics = {
-        itf.TOPIC_STATE: _series(t, np.ones((n, 12)), itf.STATE_NAMES),
-        itf.TOPIC_ANGLES: _series(t, np.tile(nominal_angles(), (n, 1)),
-                                  angle_names or itf.ANGLE_NAMES),
-        itf.TOPIC_SETPOINT: _series([0.0], [[0.7, 5.25, 6.0, 1.0]], itf.SETPOINT_NAMES),
-    }
-    if with_cmd:
-        topics[itf.TOPIC_SECTIONS_CMD] = _series(t, np.full((n, 5), 1.1), itf.SECTION_NAMES)
-    if with_reference:
-        topics[itf.TOPIC_REFERENCE] = _series([0.0], np.ones((1, 17)),
-                                              ("t", *itf.REFERENCE_NAMES))
-    return topics
-
-
-def test_series_adapter_prefers_commands_and_the_reference(report, scaling):
-    data = dict(_topics(report))
-    from lpre_plant.graph import contract as itf
-
-    ref = data[itf.TOPIC_REFERENCE]  # a leading "t" column in names and data is accepted
-    data[itf.TOPIC_REFERENCE] = _series(ref.t, np.hstack([ref.t[:, None], ref.data]), ref.names)
-    arrays = report.arrays_from_series(data, scaling)
-    assert arrays.source == {"u_topic": itf.TOPIC_SECTIONS_CMD,
-                             "setpoint_topic": itf.TOPIC_REFERENCE}
-    np.testing.assert_allclose(arrays.u, 1.1)
-    np.testing.assert_allclose(arrays.setpoint, NOMINAL, rtol=1e-12)
-
-
-def test_series_adapter_falls_back_to_angles_and_setpoint(report, scaling):
-    data = _topics(report, with_cmd=False, with_reference=False)
-    arrays = report.arrays_from_series(data, scaling)
-    np.testing.assert_allclose(arrays.u, 1.0, rtol=1e-9)  # nominal angles give u = 1
-    np.testing.assert_allclose(arrays.setpoint, (0.7, 5.25, 6.0, 1.0))
-    assert arrays.reference is None
-
-
-@pytest.mark.parametrize(
-    ("data", "match"),
-    [
-        pytest.param(lambda r: {}, "has no /lpre/state", id="no-state"),
-        pytest.param(lambda r: {k: v for k, v in _topics(r, with_cmd=False).items()
-                                if k != "/lpre/valve_angles"}, "no valve sections",
-                     id="no-sections"),
-        pytest.param(lambda r: {k: v for k, v in _topics(r, with_reference=False).items()
-                                if k != "/lpre/setpoint"}, "neither /lpre/reference",
-                     id="no-reference"),
-        pytest.param(lambda r: _topics(r, with_cmd=False, angle_names=("a", "b", "c", "d", "e")),
-                     "/lpre/valve_angles: expected elements alpha_VCH", id="wrong-names"),
-    ],
-)
-def test_series_adapter_rejects_incomplete_recordings(report, scaling, data, match):
-    with pytest.raises(KpiError, match=match):
-        report.arrays_from_series(data(report), scaling)
-
-
-def test_kpi_table_says_what_is_undefined(report, scaling):
-    t, x, u = run()
-    x[:, I_PCC] = 1.02
-    x[-10:, I_WH] = 1.2
-    table = report.format_table(compute_kpis(t, x, u, scaling, NOMINAL))
-    assert "| Settling time (99 %)" in table and "not settled" in table
-    assert "violated at end" in table and "worst violation omega_H" in table
-
-
-def test_report_cli_missing_recording_exits_2(report, tmp_path, capsys):
-    assert report.main([str(tmp_path / "absent.mcap")]) == 2
-    assert "no such recording" in capsys.readouterr().err
-
-
-def test_report_keeps_the_last_of_commands_sharing_a_stamp(report, scaling):
-    # a command re-sent for the same tick supersedes the first, and gives no rate
-    run_ = recorded_run(report, u_max_until=0.0)
-    t_u = np.insert(run_.t_u_s, 50, run_.t_u_s[50])
-    u = np.insert(run_.u, 50, 1.4, axis=0)  # first copy at 2.0 s: 1.4, second: 1.0
-    r = report.report_from_arrays(dataclasses.replace(run_, t_u_s=t_u, u=u), scaling)
-    assert r.kpis.constraints_always_held
-    np.testing.assert_allclose(r.u, 1.0)

@@ -2,78 +2,68 @@
 
 A `RunSpec` names one in-process run (controller, setpoint, dispersion seed,
 window); `run_one(spec)` builds the preprocessor reference and the controller,
-runs `run_closed_loop` and scores it with `lpre_plant.evaluation.kpis` exactly as
-scripts/report.py scores a recording of the ROS graph (commanded sections
-held onto the state samples, their backward-difference velocities checked).
-The result is a plain, picklable `RunResult`, so the same function runs in a
-process pool or on a Dask cluster:
+runs `run_closed_loop` and scores it with `lpre_plant.evaluation.scoring.score_run`,
+the function scripts/report.py scores a recording of the ROS graph with
+(commanded sections held onto the state samples, their backward-difference
+velocities checked, the same limits); a recording differs only in taking the
+reference mixture ratios from the flows of x_r (equal up to round-off). The
+result is a plain, picklable `RunResult`, so the same function runs in a
+process pool or on a Dask cluster (`lpre_controller.bench.executors`):
 
     with make_executor("process", workers=2) as ex:
         results = run_campaign(specs, ex, on_result=bar.update)
-    summary = summarise(results, hold_from_s=1.9)
+    summary = summarise(results)
 
-An executor only has to map a function over items and hand back
-(index, result) pairs as they finish (`RunExecutor`); `SerialExecutor`,
-`ProcessExecutor` (concurrent.futures) and `DaskExecutor`
-(distributed.Client on a scheduler address) are chosen by `ExecutorKind`.
 Results are ordered by index whatever the completion order, and a run is a
 pure function of its spec, so every executor gives the same numbers.
-
-The preprocessor (lpre_preproc) and Dask are imported when first needed.
+`summarise` gives summary.json: hold rate, KPI distributions, the worst runs.
+The preprocessor (lpre_preproc) is imported when first needed.
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
-import os
 import time
 import traceback
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from dataclasses import asdict, dataclass, field, replace
-from enum import StrEnum
-from typing import Any, Protocol
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
 from lpre_controller.bench.closed_loop import ClosedLoopRun, run_closed_loop
+from lpre_controller.bench.executors import RunExecutor, single_thread_numerics
+from lpre_controller.bench.operating_points import (
+    HOLD_FROM_S,
+    NOMINAL_SETPOINT,
+    RUN_END_S,
+    RUN_START_S,
+    Setpoint4,
+)
 from lpre_controller.errors import ControllerError
 from lpre_controller.protocol import StatusCode
-from lpre_plant.evaluation.kpis import STATIC_ERROR_KEYS, KpiWindow, compute_kpis
-from lpre_plant.model.limits import OperationalLimits, nominal_limits
+from lpre_plant.evaluation.kpis import STATIC_ERROR_KEYS
+from lpre_plant.evaluation.scoring import score_run
 from lpre_plant.model.run_config import RunConfig
 
 __all__ = [
-    "NOMINAL_SETPOINT",
-    "HOLD_FROM_S",
     "START_MODES",
     "RunSpec",
     "RunResult",
-    "RunExecutor",
-    "ExecutorKind",
-    "SerialExecutor",
-    "ProcessExecutor",
-    "DaskExecutor",
-    "make_executor",
     "campaign_specs",
+    "digest",
+    "distribution",
+    "holds_from",
+    "reference_for",
     "run_one",
-    "single_thread_numerics",
     "run_campaign",
-    "score_run",
     "summarise",
     "sil_command",
-    "jsonable",
-    "source_revision",
 ]
 
-#: (p_CC_r, MR_PI_r, MR_CC_r, MR_GG_r) of the nominal point (DESIGN.md order).
-NOMINAL_SETPOINT: tuple[float, float, float, float] = (1.0, 5.25, 6.0, 1.0)
 #: Where a run's start sequence ramps the valves (RunSpec.start).
 START_MODES = ("reference", "nominal")
-#: From this time on every constraint must hold (seed paper Sec. 4) [s].
-HOLD_FROM_S = 1.9
-#: Relative margin on the sectional-velocity limits when scoring (see scoring_limits).
-RATE_TOLERANCE = 1e-9
 _I_PCC, _I_WH, _I_WO = 2, 0, 1
 
 
@@ -93,10 +83,10 @@ class RunSpec:
     """
 
     controller: str
-    setpoint: tuple[float, float, float, float] = NOMINAL_SETPOINT
+    setpoint: Setpoint4 = NOMINAL_SETPOINT
     seed: int = -1
-    t_start_s: float = 1.5
-    t_end_s: float = 3.0
+    t_start_s: float = RUN_START_S
+    t_end_s: float = RUN_END_S
     keep_trace: bool = False
     start: str = "reference"
 
@@ -187,46 +177,6 @@ def reference_for(setpoint: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
     return np.array(ref.x_r), np.array(ref.u_r)
 
 
-def _held(t_src: np.ndarray, values: np.ndarray, t_dst: np.ndarray) -> np.ndarray:
-    """Zero-order hold of values (stamped t_src) onto t_dst (report.py's `hold`)."""
-    idx = np.searchsorted(t_src, t_dst, side="right") - 1
-    if np.any(idx < 0):
-        raise ControllerError("a state sample lies before the first command")
-    return values[idx]
-
-
-def score_run(t, x, t_ctrl, u_cmd, setpoint: Sequence[float], scaling=None,
-              t_kpi_start_s: float | None = None):
-    """KPIs of a run the way scripts/report.py scores a recording.
-
-    The commanded sections u_cmd (stamped t_ctrl) are held onto the state
-    times t; their velocities are backward differences on the command samples
-    (the first one 0), held likewise, and checked against the rate limits.
-    """
-    t = np.asarray(t, dtype=float)
-    t_ctrl = np.asarray(t_ctrl, dtype=float)
-    u_cmd = np.asarray(u_cmd, dtype=float)
-    rate = np.zeros_like(u_cmd)
-    rate[1:] = np.diff(u_cmd, axis=0) / np.diff(t_ctrl)[:, None]
-    keep = t >= t_ctrl[0]
-    tk, xk = t[keep], np.asarray(x, dtype=float)[keep]
-    window = None if t_kpi_start_s is None else KpiWindow(t_start_s=t_kpi_start_s)
-    return compute_kpis(tk, xk, _held(t_ctrl, u_cmd, tk), _scaling() if scaling is None
-                        else scaling, setpoint, limits=scoring_limits(), window=window,
-                        u_rate=_held(t_ctrl, rate, tk))
-
-
-def scoring_limits() -> OperationalLimits:
-    """The nominal limits, with the sectional-velocity bounds widened by 1e-9 relative.
-
-    A command moved by exactly the largest step (u_prev +- rate dt, as every
-    controller clips it) differentiates back to rate (1 + ~1e-13); without the
-    margin that rounding would count as a violation of the velocity limit.
-    """
-    lim = nominal_limits()
-    return replace(lim, u_rate_max=lim.u_rate_max * (1.0 + RATE_TOLERANCE))
-
-
 def holds_from(kpis: Mapping[str, Any], hold_from_s: float = HOLD_FROM_S) -> bool:
     """Every constraint holds from hold_from_s to the end of the run."""
     v = kpis.get("constraints_verified_s")
@@ -262,35 +212,8 @@ def _sampled(run: ClosedLoopRun) -> dict[str, list[float]]:
 
 
 def digest(x: np.ndarray) -> str:
+    """SHA-256 of a trajectory's float64 bytes (little-endian): equal digests, equal runs."""
     return hashlib.sha256(np.ascontiguousarray(x, dtype="<f8").tobytes()).hexdigest()
-
-
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-                "BLIS_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
-
-
-def single_thread_numerics() -> None:
-    """One BLAS/OpenMP thread in this process from now on (idempotent).
-
-    A threaded BLAS may sum in another order, and the MPC's active set can turn
-    a last-bit difference into a 1e-13 one in the trajectory: runs would then
-    depend on where they ran. The variables cover libraries loaded later
-    (scipy's own OpenBLAS, loaded with scipy.linalg); threadpoolctl limits the
-    ones already loaded (numpy's).
-    """
-    if _PER_PROCESS.get("single_thread"):
-        return
-    for name in _THREAD_VARS:
-        os.environ[name] = "1"
-    import scipy.linalg  # noqa: F401 - load its BLAS now, so the limit below reaches it
-
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - threadpoolctl is in requirements.lock
-        pass
-    else:
-        threadpool_limits(1)
-    _PER_PROCESS["single_thread"] = True
 
 
 def run_one(spec: RunSpec, hold_from_s: float = HOLD_FROM_S) -> RunResult:
@@ -307,7 +230,8 @@ def run_one(spec: RunSpec, hold_from_s: float = HOLD_FROM_S) -> RunResult:
         x_r, u_r = reference_for(spec.setpoint)
         controller = build_controller(spec.controller)
         run = run_closed_loop(controller, x_r, u_r, spec.config(u_r))
-        kpis = score_run(run.t, run.x, run.t_ctrl, run.u_cmd, spec.setpoint).as_dict()
+        kpis = score_run(run.t, run.x, run.t_ctrl, run.u_cmd, spec.setpoint,
+                         _scaling()).kpis.as_dict()
     except Exception as err:  # noqa: BLE001 - one bad run must not end a campaign
         text = "".join(traceback.format_exception_only(type(err), err)).strip()
         return RunResult(spec=spec, kpis=None, holds=False, hold_from_s=hold_from_s,
@@ -322,153 +246,13 @@ def run_one(spec: RunSpec, hold_from_s: float = HOLD_FROM_S) -> RunResult:
                      wall_s=time.perf_counter() - t0, sampled=_sampled(run), trace=trace)
 
 
-# --- executors -------------------------------------------------------------------
-
-
-class RunExecutor(Protocol):
-    """Maps a picklable function over items, yielding (index, result) as each ends."""
-
-    name: str
-    workers: int
-
-    def map_unordered(self, fn: Callable[[Any], Any], items: Sequence[Any]
-                      ) -> Iterator[tuple[int, Any]]: ...
-
-    def close(self) -> None: ...
-
-
-class _ContextMixin:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()  # type: ignore[attr-defined]
-
-
-class SerialExecutor(_ContextMixin):
-    """Everything in this process, in order (debugging, tiny campaigns)."""
-
-    name = "serial"
-    workers = 1
-
-    def map_unordered(self, fn, items):
-        for i, item in enumerate(items):
-            yield i, fn(item)
-
-    def close(self) -> None:
-        pass
-
-
-def _init_pool_worker() -> None:
-    single_thread_numerics()
-
-
-class ProcessExecutor(_ContextMixin):
-    """A local pool of worker processes (concurrent.futures), started fresh ("spawn")."""
-
-    name = "process"
-
-    def __init__(self, workers: int | None = None) -> None:
-        import concurrent.futures
-        import multiprocessing
-
-        self.workers = (os.cpu_count() or 1) if workers is None else int(workers)
-        if self.workers < 1:
-            raise ControllerError(f"workers must be >= 1, got {workers}")
-        self._futures = concurrent.futures
-        self._pool = concurrent.futures.ProcessPoolExecutor(
-            max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-            initializer=_init_pool_worker)
-
-    def map_unordered(self, fn, items):
-        pending = {self._pool.submit(fn, item): i for i, item in enumerate(items)}
-        try:
-            for fut in self._futures.as_completed(pending):
-                yield pending[fut], fut.result()
-        finally:
-            for fut in pending:
-                fut.cancel()
-
-    def close(self) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=True)
-
-
-class DaskExecutor(_ContextMixin):
-    """Tasks on a Dask distributed cluster: `distributed.Client(address)`.
-
-    The workers must be able to import lpre_controller, lpre_plant and
-    lpre_preproc (the same venv, or the packages pip-installed there).
-    """
-
-    name = "dask"
-
-    def __init__(self, address: str, timeout_s: float = 30.0) -> None:
-        try:
-            import distributed
-        except ImportError as err:
-            raise ControllerError(f"a scheduler address needs dask[distributed]: {err}") from err
-        self._distributed = distributed
-        try:
-            self.client = distributed.Client(address, timeout=f"{timeout_s}s",
-                                             set_as_default=False)
-        except OSError as err:
-            raise ControllerError(f"cannot reach the Dask scheduler at {address!r}: "
-                                  f"{err}") from err
-        self.address = address
-        self.workers = max(1, sum(w.get("nthreads", 1) for w in
-                                  self.client.scheduler_info()["workers"].values()))
-
-    def map_unordered(self, fn, items):
-        futures = [self.client.submit(fn, item, pure=False) for item in items]
-        index = {f.key: i for i, f in enumerate(futures)}
-        try:
-            for fut in self._distributed.as_completed(futures, loop=self.client.loop):
-                yield index[fut.key], fut.result()
-        finally:
-            self.client.cancel(futures)
-
-    def close(self) -> None:
-        self.client.close()
-
-
-class ExecutorKind(StrEnum):
-    SERIAL = "serial"
-    PROCESS = "process"
-    DASK = "dask"
-
-
-_EXECUTORS: Mapping[ExecutorKind, Callable[..., Any]] = {
-    ExecutorKind.SERIAL: lambda workers, address, timeout_s: SerialExecutor(),
-    ExecutorKind.PROCESS: lambda workers, address, timeout_s: ProcessExecutor(workers),
-    ExecutorKind.DASK: lambda workers, address, timeout_s: DaskExecutor(_need(address),
-                                                                        timeout_s),
-}
-
-
-def _need(address: str | None) -> str:
-    if not address:
-        raise ControllerError("the dask executor needs a scheduler address (tcp://host:port)")
-    return address
-
-
-def make_executor(kind: str | ExecutorKind, workers: int | None = None,
-                  address: str | None = None, timeout_s: float = 30.0):
-    """An executor by kind: serial, process (local pool of `workers`) or dask (the
-    scheduler at `address`, waited for up to timeout_s)."""
-    try:
-        k = ExecutorKind(kind)
-    except ValueError:
-        known = ", ".join(e.value for e in ExecutorKind)
-        raise ControllerError(f"unknown executor {kind!r}; expected one of {known}") from None
-    return _EXECUTORS[k](workers=workers, address=address, timeout_s=timeout_s)
-
-
 # --- a campaign ------------------------------------------------------------------
 
 
 def campaign_specs(n: int, controller: str, seed0: int = 0,
-                   setpoint: Sequence[float] = NOMINAL_SETPOINT, t_start_s: float = 1.5,
-                   t_end_s: float = 3.0, start: str = "reference") -> list[RunSpec]:
+                   setpoint: Sequence[float] = NOMINAL_SETPOINT,
+                   t_start_s: float = RUN_START_S, t_end_s: float = RUN_END_S,
+                   start: str = "reference") -> list[RunSpec]:
     """n runs of one controller on seeds seed0 .. seed0 + n - 1 (start: RunSpec.start)."""
     if n < 1:
         raise ControllerError(f"a campaign needs at least one run, got n = {n}")
@@ -614,39 +398,3 @@ def summarise(results: Sequence[RunResult], worst: int = 5,
                       "static_error_pct": dict(r.kpis["static_error_pct"])})}
                  for r in results],
     }
-
-
-def jsonable(obj: Any) -> Any:
-    """obj with NaN and inf as None and numpy scalars as Python ones (strict JSON)."""
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, Mapping):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [jsonable(v) for v in obj]
-    return obj
-
-
-def source_revision(root: str | os.PathLike | None = None) -> dict[str, Any]:
-    """The git commit of the source tree and its uncommitted files under src/ and
-    config/ (what a result was made with); {} outside a git checkout."""
-    import subprocess
-    from pathlib import Path
-
-    where = Path(__file__).resolve().parent if root is None else Path(root)
-
-    def git(*args: str) -> str:
-        return subprocess.run(["git", *args], cwd=where, capture_output=True, text=True,
-                              check=True, timeout=10).stdout
-
-    try:
-        commit = git("rev-parse", "HEAD").strip()
-        top = git("rev-parse", "--show-toplevel").strip()
-        dirty = [line[3:] for line in git("-C", top, "status", "--porcelain", "--",
-                                          "src", "config").splitlines()
-                 if line and not line.startswith("??")]
-    except (OSError, subprocess.SubprocessError):
-        return {}
-    return {"commit": commit, "uncommitted": dirty}

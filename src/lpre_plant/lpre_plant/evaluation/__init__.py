@@ -1,2 +1,10 @@
 """Scoring a run (no rclpy): the KPIs of the seed paper, the one scoring path for
-recordings and in-process runs, the report and its plots."""
+recordings and in-process runs, the report and its plots.
+
+* `kpis` - `compute_kpis` on arrays at one time base, the `Kpis` of a run;
+* `scoring` - the one scoring path: commands held onto the state times, their
+  rates, `score_run` against `scoring_limits()`;
+* `recorded_run` - the arrays the KPIs need, read from a recording;
+* `report` - kpis.json, the plots and the KPI table of scripts/report.py;
+* `plots` - the report's four plots; `figures` - a Figure and its PNG file.
+"""

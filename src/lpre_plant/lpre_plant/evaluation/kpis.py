@@ -1,7 +1,8 @@
 """Key performance indicators of a start-up run (seed paper Sec. 4, Table 1).
 
-Pure numpy, no rclpy: the report script, the comparison and campaign scripts
-and the tests call `compute_kpis` on arrays sampled in time. The definitions
+Pure numpy, no rclpy: `compute_kpis` works on arrays sampled at one time base;
+recordings and in-process runs reach it through the one scoring path,
+`lpre_plant.evaluation.scoring.score_run`. The definitions
 below are the ones written out in docs/results.md; all times are absolute,
 in seconds since the start command, like the paper's Table 1.
 
