@@ -63,7 +63,7 @@ def _kind(kind: str | ControllerKind) -> ControllerKind:
         raise ControllerError(f"unknown controller {kind!r}; expected one of {known}") from None
 
 
-def settings_class(kind: str | ControllerKind) -> type:
+def settings_class(kind: str | ControllerKind) -> type[Any]:
     return _load(_REGISTRY[_kind(kind)].settings)
 
 

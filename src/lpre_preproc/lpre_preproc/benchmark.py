@@ -19,10 +19,11 @@ import statistics
 import time
 from collections.abc import Callable
 from datetime import date
+from functools import partial
+from importlib import metadata
 from pathlib import Path
 from typing import Any, TypeVar
 
-import casadi
 import numpy as np
 
 from lpre_preproc.equilibrium import Preprocessor, PreprocSettings, StartMode
@@ -63,7 +64,8 @@ def with_share(p_cc: float, mr_cc: float, mr_gg: float, q: float) -> tuple[float
 def grid() -> list[tuple[float, ...]]:
     """The supported envelope (the points of tests/preproc/test_equilibrium.py but nominal
     itself, which every preprocessor has solved at construction)."""
-    points = [(p, _N.mr_pi_r, _N.mr_cc_r, _N.mr_gg_r) for p in (0.7, 0.8, 0.9, 1.1, 1.2)]
+    points: list[tuple[float, ...]] = [(p, _N.mr_pi_r, _N.mr_cc_r, _N.mr_gg_r)
+                                       for p in (0.7, 0.8, 0.9, 1.1, 1.2)]
     for p in (0.7, 0.85, 1.0):
         for cc in (5.5, 6.0, 6.5):
             for gg in (0.85, 1.0, 1.15):
@@ -97,19 +99,20 @@ def time_preprocessor(repeat: int) -> dict[str, Any]:
         times = []
         for _ in range(repeat):
             cold_pre.clear_cache()
-            dt, ref = timed(lambda sp=sp: cold_pre.equilibrium(sp))
+            dt, ref = timed(partial(cold_pre.equilibrium, sp))
             times.append(dt)
         cold_t.append(statistics.median(times))
         cold_it.append(ref.iterations)
         cold_steps.append(ref.continuation_steps)
     warm_runs = []
-    warm_it, warm_steps = [], []
+    warm_it: list[int] = []
+    warm_steps: list[int] = []
     for _ in range(repeat):
         pre = Preprocessor()
         run = []
         warm_it, warm_steps = [], []
         for sp in points:
-            dt, ref = timed(lambda sp=sp, pre=pre: pre.equilibrium(sp))
+            dt, ref = timed(partial(pre.equilibrium, sp))
             run.append(dt)
             warm_it.append(ref.iterations)
             warm_steps.append(ref.continuation_steps)
@@ -149,7 +152,7 @@ def solve_time_section(res: dict[str, Any], command: str, repeat: int) -> str:
         SECTION_TITLE,
         "",
         f"Command: `{command}` ({date.today().isoformat()}, {os.cpu_count()} cores, load "
-        f"{load:.1f}, Python {platform.python_version()}, CasADi {casadi.__version__}).",
+        f"{load:.1f}, Python {platform.python_version()}, CasADi {metadata.version('casadi')}).",
         "",
         f"Solve time of `Preprocessor.equilibrium` per setpoint over the {res['n']} points of "
         "the supported envelope (docs/preprocessor.md), median of "

@@ -37,13 +37,13 @@ class BaselineBase:
     """
 
     name = "baseline"
-    settings_type: type = object
+    settings_type: type[Any] = object
 
     def __init__(self, model: Any, settings: Any | None = None, limits: Any | None = None
                  ) -> None:
         from lpre_plant.model.limits import nominal_limits
 
-        self.settings = self.settings_type() if settings is None else settings
+        self.settings: Any = self.settings_type() if settings is None else settings
         if not isinstance(self.settings, self.settings_type):
             raise ControllerError(f"settings: expected {self.settings_type.__name__}, got "
                                   f"{type(self.settings).__name__}")

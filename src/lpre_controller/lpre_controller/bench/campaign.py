@@ -102,12 +102,14 @@ class RunSpec:
             raise ControllerError(f"seed must be an integer, got {self.seed!r}")
         object.__setattr__(self, "seed", int(self.seed))
 
-    def config(self, u_r: Sequence[float] | None = None) -> RunConfig:
+    def config(self, u_r: Sequence[float] | np.ndarray | None = None) -> RunConfig:
         """The run's RunConfig; u_r (the setpoint's sections) is needed for start
         "reference"."""
-        if self.start == "reference" and u_r is None:
-            raise ControllerError("a start towards the reference needs its u_r")
-        start = tuple(float(v) for v in u_r) if self.start == "reference" else None
+        start: tuple[float, ...] | None = None
+        if self.start == "reference":
+            if u_r is None:
+                raise ControllerError("a start towards the reference needs its u_r")
+            start = tuple(float(v) for v in u_r)
         return RunConfig(seed=self.seed, t_start_s=self.t_start_s, t_end_s=self.t_end_s,
                          start_sections=start)
 
@@ -141,7 +143,7 @@ class RunResult:
 
     def to_dict(self, with_sampled: bool = False) -> dict[str, Any]:
         """JSON-ready dict (without the trace; the sampled series on request)."""
-        d = {"spec": asdict(self.spec), "kpis": self.kpis, "holds": self.holds,
+        d: dict[str, Any] = {"spec": asdict(self.spec), "kpis": self.kpis, "holds": self.holds,
              "hold_from_s": self.hold_from_s, "digest": self.digest,
              "solver": dict(self.solver), "wall_s": self.wall_s, "error": self.error}
         d["spec"]["setpoint"] = list(self.spec.setpoint)
@@ -349,16 +351,17 @@ def summarise(results: Sequence[RunResult], worst: int = 5,
     if not results:
         raise ControllerError("no results to summarise")
     done = [r for r in results if r.ok]
+    done_kpis = [r.kpis for r in done if r.kpis is not None]  # a run that is ok has KPIs
     hold_from = results[0].hold_from_s
     n_hold = sum(r.holds for r in results)
-    dists = {key: distribution(_kpi_value(r.kpis, key) for r in done)  # type: ignore[arg-type]
-             for key in _DIST_KEYS}
+    dists = {key: distribution(_kpi_value(k, key) for k in done_kpis) for key in _DIST_KEYS}
     for key in STATIC_ERROR_KEYS:
         name = f"static_error_pct.{key}"
-        dists[name] = distribution(_kpi_value(r.kpis, name) for r in done)  # type: ignore
+        dists[name] = distribution(_kpi_value(k, name) for k in done_kpis)
     limits: dict[str, dict[str, Any]] = {}
     for r in done:
-        for name, v in r.kpis["worst_violation"].items():  # type: ignore[index]
+        assert r.kpis is not None
+        for name, v in r.kpis["worst_violation"].items():
             if v > 0.0:
                 e = limits.setdefault(name, {"runs": 0, "worst": 0.0, "seeds": []})
                 e["runs"] += 1
@@ -380,9 +383,9 @@ def summarise(results: Sequence[RunResult], worst: int = 5,
         "hold_from_s": hold_from,
         "constraint_hold_rate": n_hold / len(results),
         "n_holding": n_hold,
-        "constraints_always_held_rate": sum(bool(r.kpis["constraints_always_held"])
-                                            for r in done) / len(results),
-        "settled_rate": sum(bool(r.kpis["settled"]) for r in done) / len(results),
+        "constraints_always_held_rate": sum(bool(k["constraints_always_held"])
+                                            for k in done_kpis) / len(results),
+        "settled_rate": sum(bool(k["settled"]) for k in done_kpis) / len(results),
         "seeds_not_holding": [r.spec.seed for r in results if not r.holds],
         "kpis": dists,
         "violated_limits": limits,

@@ -158,8 +158,10 @@ def plot_envelope(results: Sequence[RunResult], setpoint: Sequence[float], title
             for b in bounds:
                 if b is not None:
                     ax.axhline(b, color="r", lw=0.8, ls="--")
-        if key.startswith("MR"):
-            ax.set_ylim(0.9 * bounds[0], 1.1 * bounds[1])
+        if key.startswith("MR") and bounds is not None:
+            lo, hi = bounds
+            assert lo is not None  # a mixture-ratio band has both ends
+            ax.set_ylim(0.9 * lo, 1.1 * hi)
         ax.axvline(hold_from_s, color="0.5", lw=0.8, ls=":")
         ax.set_ylabel(label)
         ax.grid(True, lw=0.3)

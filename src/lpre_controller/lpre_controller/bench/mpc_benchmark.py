@@ -78,6 +78,7 @@ def time_mpc_steps(plant: str, seed: int, perturbation: float, ipopt_every: int,
     """
     model = build_fs()
     mpc = build_mpc(model, MPCSettings(solver=SolverPath.DAQP))
+    assert mpc.problem is not None  # build_mpc resets at the nominal reference
     lin = mpc.problem.lin
     n_steps = round((RUN_END_S - RUN_START_S) / DT_S)
     fast_ms: list[float] = []

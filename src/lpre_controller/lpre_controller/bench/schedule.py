@@ -147,7 +147,8 @@ class ReferenceGrid:
 
     @classmethod
     def from_solver(cls, solve: Callable[[tuple[float, float, float, float]], Any],
-                    p_values: Sequence[float], mr_pi: float = 5.25, mr_cc: float = 6.0,
+                    p_values: Sequence[float] | np.ndarray, mr_pi: float = 5.25,
+                    mr_cc: float = 6.0,
                     mr_gg: float = 1.0) -> ReferenceGrid:
         """Solve each setpoint (p, mr_pi, mr_cc, mr_gg) with `solve` (e.g.
         `Preprocessor.solve`, returning an object with x_r and u_r)."""
@@ -339,7 +340,8 @@ class ReferenceSchedule:
             relin = lim.due()
         if relin:
             self._node = node
-        return ScheduledReference(t_s=float(lim.t), demand=float(lim.demand), p_cc_r=p_ref,
+        assert lim.t is not None  # set by the reset or update that came before
+        return ScheduledReference(t_s=lim.t, demand=float(lim.demand), p_cc_r=p_ref,
                                   x_r=x_r, u_r=u_r, node=node, relinearise=relin)
 
 

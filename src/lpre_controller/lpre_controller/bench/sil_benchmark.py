@@ -46,7 +46,10 @@ def parse_plant_log(text: str) -> dict[str, float]:
         if msg.startswith("ready:"):
             out["ready_epoch"] = t
         elif msg.startswith("done:"):
-            out["wall_s"] = float(re.search(r"simulated in ([\d.]+) s wall", msg).group(1))
+            wall = re.search(r"simulated in ([\d.]+) s wall", msg)
+            if wall is None:
+                raise RuntimeError(f"plant log line without its wall time: {msg!r}")
+            out["wall_s"] = float(wall.group(1))
         elif msg.startswith("time split:"):
             vals = [float(v) for v in re.findall(r"([\d.]+) s", msg)]
             out["integration_s"], out["publishing_s"], out["waiting_s"] = vals[:3]
@@ -90,6 +93,7 @@ def one_graph_run(launcher: Sequence[str], controller: str, out: Path,
                     at_ready.setdefault(name, cpu)
                 last[name] = cpu
         time.sleep(0.02)
+    assert proc.stdout is not None  # started with stdout=PIPE
     text = proc.stdout.read()
     if proc.returncode != 0:
         raise RuntimeError(f"sil.py failed:\n{text}")

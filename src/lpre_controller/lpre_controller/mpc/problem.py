@@ -16,7 +16,7 @@ D_i that do not depend on u. Every J_i is therefore the nominal cost J_0(u)
 plus an affine term, J_i = J_0(u) + g_i'u + c_i(x_0, z_0), all with the
 Hessian of J_0, and min_u max_i J_i = min_{u,s} J_0(u) + s s.t. s >= g_i'u + c_i:
 a QP. A state row c'x_{i,k} <= b for all i is c'x_{nom,k} <= b - max_i c'd_{i,k}.
-Only the terminal ellipsoids stay quadratic (handled in `mpc_fast.py`).
+Only the terminal ellipsoids stay quadratic (handled in `solvers/daqp_solver.py`).
 
 This module precomputes every matrix once per reference; a step only forms
 vectors from (x_0, z_0, u_prev).
@@ -264,7 +264,7 @@ def build_problem(lin: LinearModel, settings: MPCSettings, rows: StateRows,
             d = lin.a_d @ d + w_steps[i, k]
             offsets[i, k * n:(k + 1) * n] = d
 
-    kic = dt * np.diag(st.k_i_diag_1_s) @ c_z  # (nz, n)
+    kic = dt * np.diag(np.asarray(st.k_i_diag_1_s)) @ c_z  # (nz, n)
     lam = np.zeros((n_p * nz, n1 * n))
     xi = np.zeros((n_p * nz, n))
     t_z = np.zeros((n_p * nz, nz))

@@ -312,7 +312,8 @@ def compute_kpis(
             means[key], errors[key] = None, None
 
     band = win.settling_band_pct / 100.0
-    p_final = float(means["p_CC"])  # p_CC is finite (checked), so its mean is set
+    p_final = means["p_CC"]  # p_CC is finite (checked), so its mean is set
+    assert p_final is not None
     report = evaluate_limits(xw, uw, scaling, lim, u_rate=rw)
     violated = report.violation > 0.0
     # each sample stands for the interval up to the next one (left-point rule)

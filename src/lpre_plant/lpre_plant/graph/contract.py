@@ -225,7 +225,7 @@ def qos_for(topic: str) -> QosSpec:
 
 
 def _describe(names: tuple[str, ...], topic: str | None) -> str:
-    if topic in VECTOR_TOPICS:
+    if topic is not None and topic in VECTOR_TOPICS:
         kind = VECTOR_TOPICS[topic].kind
     else:
         kind = _KIND_BY_NAMES.get(names, "values")

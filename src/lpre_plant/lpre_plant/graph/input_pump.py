@@ -155,7 +155,8 @@ class LatestClock:
     def now_s(self) -> float | None:
         """Simulation time [s] of the newest /clock received, None before the first."""
         for msg in take_all(self._sub):
-            self._t = msg.clock.sec + 1e-9 * msg.clock.nanosec
+            stamp = msg.clock  # type: ignore[attr-defined]  # a rosgraph_msgs/Clock
+            self._t = stamp.sec + 1e-9 * stamp.nanosec
         return self._t
 
     def destroy(self) -> None:

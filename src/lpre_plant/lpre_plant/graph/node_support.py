@@ -13,6 +13,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable, Collection, Sequence
+from typing import Any, TypeVar
 
 import numpy as np
 import rclpy
@@ -90,7 +91,7 @@ class WhenMatched:
     is matched and no message of the first tick can be lost.
     """
 
-    def __init__(self, node: Node, wants: Sequence[tuple[object, int]],
+    def __init__(self, node: Node, wants: Sequence[tuple[Any, int]],
                  then: Callable[[], None], period_s: float = 0.05) -> None:
         self.wants, self.then, self.done = list(wants), then, False
         self.timer = node.create_timer(period_s, self._check, clock=rclpy.clock.Clock())
@@ -193,9 +194,12 @@ def _one_line(err: BaseException) -> str:
     return text or type(err).__name__
 
 
-def run_node(name: str, make: Callable[[], Node], serve: Callable[[Node], int | None],
+NodeT = TypeVar("NodeT", bound=Node)
+
+
+def run_node(name: str, make: Callable[[], NodeT], serve: Callable[[NodeT], int | None],
              args: Sequence[str] | None = None, *,
-             on_stop: Callable[[Node], int | None] | None = None,
+             on_stop: Callable[[NodeT], int | None] | None = None,
              failures: tuple[type[Exception], ...] = (),
              interrupted: int = EXIT_INTERRUPTED,
              signal_handlers: bool = True) -> int:
@@ -221,7 +225,7 @@ def run_node(name: str, make: Callable[[], Node], serve: Callable[[Node], int | 
     (the node handles SIGINT and SIGTERM itself).
     """
     options = SignalHandlerOptions.ALL if signal_handlers else SignalHandlerOptions.NO
-    rclpy.init(args=args, signal_handler_options=options)
+    rclpy.init(args=None if args is None else list(args), signal_handler_options=options)
     node = None
     code = EXIT_OK
     try:

@@ -344,10 +344,12 @@ class _BufferedCall:
         self._th = np.array(theta, dtype=float)
         self._out = np.zeros(f.size1_out(0))
         self._buf, self._trigger = f.buffer()
-        self._buf.set_arg(0, memoryview(self._z))
-        self._buf.set_arg(1, memoryview(self._a))
-        self._buf.set_arg(2, memoryview(self._th))
-        self._buf.set_res(0, memoryview(self._out))
+        # casadi's stubs ask for a size and a Buffer; its wrapper takes the array's memoryview
+        # alone (numpy arrays are buffers, which the stubs of this numpy do not say).
+        self._buf.set_arg(0, memoryview(self._z))  # type: ignore[call-arg, arg-type]
+        self._buf.set_arg(1, memoryview(self._a))  # type: ignore[call-arg, arg-type]
+        self._buf.set_arg(2, memoryview(self._th))  # type: ignore[call-arg, arg-type]
+        self._buf.set_res(0, memoryview(self._out))  # type: ignore[call-arg, arg-type]
 
     def __call__(self, xs: np.ndarray, alpha: np.ndarray, t: float) -> np.ndarray:
         self._z[:-1] = xs
@@ -495,7 +497,7 @@ class Plant:
         return x[..., list(_TO_FC)] / self.scaling.x_nominal
 
     def outputs(self, state=None) -> np.ndarray:
-        """Dimensional monitoring values, in interfaces.OUTPUT_NAMES order.
+        """Dimensional monitoring values, in graph.contract.OUTPUT_NAMES order.
 
         p_CC, p_GG [bar]; MR_CC, MR_GG, MR_PI; speeds [rpm]; vacuum thrust [kN]
         estimated as C_F p_CC A_t with C_F = 1.92 (the data-sheet 1140 kN at

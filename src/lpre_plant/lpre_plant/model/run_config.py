@@ -48,11 +48,12 @@ class RunMode(StrEnum):
 
 def parse_run_mode(value: object) -> RunMode:
     """The RunMode named by `value`; ParameterError (naming `mode`) for any other value."""
-    try:
+    if isinstance(value, RunMode):
+        return value
+    if isinstance(value, str) and value in RunMode._value2member_map_:
         return RunMode(value)
-    except ValueError:
-        choices = " or ".join(repr(m.value) for m in RunMode)
-        raise ParameterError(f"parameter mode must be {choices}, got {value!r}") from None
+    choices = " or ".join(repr(m.value) for m in RunMode)
+    raise ParameterError(f"parameter mode must be {choices}, got {value!r}")
 
 
 @dataclass(frozen=True)

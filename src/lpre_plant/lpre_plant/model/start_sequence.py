@@ -170,6 +170,12 @@ _SIGMA = {
 }
 
 
+def _pair(values: np.ndarray) -> tuple[float, float]:
+    """Two floats from a 2-element array (the pumps' head scales: H2, O2)."""
+    first, second = (float(v) for v in values)
+    return first, second
+
+
 def draw_dispersion(seed: int) -> Dispersion:
     """The dispersion of run `seed` (numpy PCG64; same seed, same dispersion)."""
     if not isinstance(seed, (int, np.integer)) or seed < 0:
@@ -186,7 +192,7 @@ def draw_dispersion(seed: int) -> Dispersion:
         starter_flow_scale=1.0 + float(clipped(s["starter_flow_scale"])),
         starter_burn_scale=1.0 + float(clipped(s["starter_burn_scale"])),
         ignition_delay_s=float(np.abs(clipped(s["ignition_delay_s"]))),
-        pump_head_scale=tuple(1.0 + float(v) for v in clipped(s["pump_head_scale"], 2)),
+        pump_head_scale=_pair(1.0 + clipped(s["pump_head_scale"], 2)),
         turbine_efficiency_scale=1.0 + float(clipped(s["turbine_efficiency_scale"])),
         line_loss_scale=1.0 + float(clipped(s["line_loss_scale"])),
         cstar_efficiency_scale=1.0 + float(clipped(s["cstar_efficiency_scale"])),

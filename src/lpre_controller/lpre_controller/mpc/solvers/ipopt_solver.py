@@ -15,6 +15,8 @@ return status is checked on every call.
 
 from __future__ import annotations
 
+from typing import Any
+
 import casadi as ca
 import numpy as np
 
@@ -84,15 +86,15 @@ class ReferenceSolver:
 
         q = ca.DM(np.diag(st.q_diag))
         r = ca.DM(np.diag(st.r_diag))
-        s = ca.DM(np.diag(st.s_diag))
-        kic = ca.DM(dt * np.diag(st.k_i_diag_1_s))
+        s = ca.DM(np.diag(np.asarray(st.s_diag)))
+        kic = ca.DM(dt * np.diag(np.asarray(st.k_i_diag_1_s)))
         c_rows = ca.DM(rows.c)
 
         g_eq: list[ca.SX] = []
         g_cost: list[ca.SX] = []
         g_state: list[ca.SX] = []
         g_term: list[ca.SX] = []
-        u_cost = 0
+        u_cost: Any = 0  # a CasADi expression once the first term is added
         for k in range(n_u):
             u_cost += ca.bilin(r, v_u[:, k], v_u[:, k])
         for i in range(n_traj):
@@ -144,7 +146,7 @@ class ReferenceSolver:
         obj = v_gamma + st.state_slack_penalty * ca.sum1(v_sig) \
             + st.terminal_slack_penalty * ca.sum1(v_sigt)
         nlp = {"x": x_all, "p": ca.vertcat(*params), "f": obj, "g": g}
-        opts = {
+        opts: dict[str, Any] = {
             "print_time": False,
             "ipopt.print_level": 0,
             "ipopt.sb": "yes",
