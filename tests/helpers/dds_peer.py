@@ -27,7 +27,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64MultiArray
 
 from lpre_plant.errors import MessageError
-from lpre_plant.graph import contract as interfaces
+from lpre_plant.graph import contract
 
 TICK_S = 0.01
 
@@ -44,7 +44,7 @@ def emit(event: str, **fields: object) -> None:
 class Talker(Node):
     def __init__(self, topic: str, period_s: float) -> None:
         super().__init__("dds_peer_talker")
-        self._entry = interfaces.VECTOR_TOPICS[topic]
+        self._entry = contract.VECTOR_TOPICS[topic]
         self._pub = self.create_publisher(
             Float64MultiArray, topic, self._entry.qos.to_rclpy()
         )
@@ -56,14 +56,14 @@ class Talker(Node):
         self._tick += 1
         t = self._tick * TICK_S
         values = expected_values(t, len(self._entry.names))
-        self._pub.publish(interfaces.pack(t, values, self._entry.names))
+        self._pub.publish(contract.pack(t, values, self._entry.names))
         self.sent += 1
 
 
 class Listener(Node):
     def __init__(self, topic: str) -> None:
         super().__init__("dds_peer_listener")
-        self._entry = interfaces.VECTOR_TOPICS[topic]
+        self._entry = contract.VECTOR_TOPICS[topic]
         self.received = 0
         self.create_subscription(
             Float64MultiArray, topic, self.on_message, self._entry.qos.to_rclpy()
@@ -71,7 +71,7 @@ class Listener(Node):
 
     def on_message(self, msg: Float64MultiArray) -> None:
         try:
-            t, values = interfaces.unpack(msg, self._entry.names, topic=self._entry.topic)
+            t, values = contract.unpack(msg, self._entry.names, topic=self._entry.topic)
         except MessageError as err:
             emit("bad", error=str(err))
             return
@@ -82,7 +82,7 @@ class Listener(Node):
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("role", choices=["pub", "sub"])
-    parser.add_argument("--topic", default=interfaces.TOPIC_STATE, choices=interfaces.VECTOR_TOPICS)
+    parser.add_argument("--topic", default=contract.TOPIC_STATE, choices=contract.VECTOR_TOPICS)
     parser.add_argument("--period-s", type=float, default=0.05)
     parser.add_argument("--max-messages", type=int, default=0, help="sub: stop after N (0: never)")
     args = parser.parse_args(argv)

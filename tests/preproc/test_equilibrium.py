@@ -15,7 +15,7 @@ import sys
 import numpy as np
 import pytest
 
-from lpre_plant.graph import contract as interfaces
+from lpre_plant.graph import contract
 from lpre_plant.model import thermo
 from lpre_plant.model.limits import evaluate_limits
 from lpre_plant.model.scaling import mixture_ratios
@@ -72,8 +72,8 @@ def preproc() -> Preprocessor:
 
 
 def test_names_follow_the_topic_contract():
-    assert SETPOINT_NAMES == interfaces.SETPOINT_NAMES
-    assert REFERENCE_NAMES == interfaces.REFERENCE_NAMES
+    assert SETPOINT_NAMES == contract.SETPOINT_NAMES
+    assert REFERENCE_NAMES == contract.REFERENCE_NAMES
 
 
 def test_nominal_setpoint_gives_the_unit_reference(preproc):

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from lpre_plant.graph import contract as interfaces
+from lpre_plant.graph import contract
 
 PACKAGES = ("lpre_plant", "lpre_preproc", "lpre_controller")
 COLCON = [sys.executable, "-m", "colcon"]
@@ -123,7 +123,7 @@ def test_colcon_build_installs_a_working_lpre_info(repo_root, tmp_path):
     assert first.startswith("lpre_plant 0.1.0 (")
     assert str(install) in first, "lpre-info ran from outside the install space"
     listed = [line.strip() for line in rest]
-    for entry in interfaces.VECTOR_TOPICS.values():
+    for entry in contract.VECTOR_TOPICS.values():
         assert ", ".join(entry.names) in listed
     after = sorted(p.relative_to(repo_root) for p in (repo_root / "src").rglob("*.egg-info"))
     assert after == before, "colcon build wrote into the source tree"

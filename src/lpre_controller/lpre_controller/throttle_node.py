@@ -1,7 +1,7 @@
 """Throttle node: a p_CC_r profile played on /lpre/setpoint on simulation time.
 
 After the start-up the engine follows a throttle profile (docs/results.md,
-"Throttling"). In process, `reference_schedule.ReferenceSchedule` moves the
+"Throttling"). In process, `bench.schedule.ReferenceSchedule` moves the
 controller's reference itself; in the graph this node is the "operator" of
 DESIGN.md: it reads the newest /clock, moves the setpoint towards the
 profile's demand at most `rate_max_per_s` (`SetpointLimiter`, the same code
@@ -11,7 +11,7 @@ preprocessor solves each one and publishes its reference; the controller
 re-linearises on it.
 
 Parameters: `profile` (flat [t0, p0, t1, p1, ...], default
-`reference_schedule.default_profile()`), `rate_max_per_s` (0.5),
+`bench.schedule.default_profile()`), `rate_max_per_s` (0.5),
 `publish_dp` (0.01), `mixture_ratios` ([MR_PI_r, MR_CC_r, MR_GG_r],
 [5.25, 6.0, 1.0]), `period_s` (wall-clock period of the check, 0.005 s),
 `subscribers` (how many listeners make it log "ready", 1), `clock_timeout_s`,

@@ -10,9 +10,10 @@ import argparse
 import json
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from lpre_plant import __version__
-from lpre_plant.graph import contract as interfaces
+from lpre_plant.graph import contract as itf
 
 
 def contract() -> dict[str, object]:
@@ -28,12 +29,12 @@ def contract() -> dict[str, object]:
                 "depth": entry.qos.depth,
                 "transient_local": entry.qos.transient_local,
             }
-            for entry in interfaces.VECTOR_TOPICS.values()
+            for entry in itf.VECTOR_TOPICS.values()
         },
     }
 
 
-def render_text(info: dict[str, object]) -> str:
+def render_text(info: dict[str, Any]) -> str:
     lines = [f"{info['package']} {info['version']} ({info['location']})"]
     for topic, entry in info["topics"].items():
         names = entry["label"].split(",")[1:]

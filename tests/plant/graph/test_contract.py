@@ -11,41 +11,41 @@ import pytest
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from lpre_plant.errors import MessageError
-from lpre_plant.graph import contract as interfaces
+from lpre_plant.graph import contract as itf
 from lpre_plant.graph.contract import pack, unpack
 
 
 def test_vector_names_follow_design_order():
-    assert interfaces.STATE_NAMES == (
+    assert itf.STATE_NAMES == (
         "omega_H", "omega_O", "p_CC", "p_GG", "p_LTH", "p_VGC",
         "mdot_LTH", "mdot_VCH", "mdot_VCO", "mdot_VGH", "mdot_VGO", "mdot_VGC",
     )  # fmt: skip
-    assert interfaces.SECTION_NAMES == ("A_VCH", "A_VCO", "A_VGH", "A_VGO", "A_VGC")
-    assert interfaces.ANGLE_NAMES == (
+    assert itf.SECTION_NAMES == ("A_VCH", "A_VCO", "A_VGH", "A_VGO", "A_VGC")
+    assert itf.ANGLE_NAMES == (
         "alpha_VCH", "alpha_VCO", "alpha_VGH", "alpha_VGO", "alpha_VGC",
     )  # fmt: skip
-    assert interfaces.SETPOINT_NAMES == ("p_CC_r", "MR_PI_r", "MR_CC_r", "MR_GG_r")
-    assert interfaces.REFERENCE_NAMES == interfaces.STATE_NAMES + interfaces.SECTION_NAMES
-    assert interfaces.CONTROLLER_STATUS_NAMES[:4] == (
+    assert itf.SETPOINT_NAMES == ("p_CC_r", "MR_PI_r", "MR_CC_r", "MR_GG_r")
+    assert itf.REFERENCE_NAMES == itf.STATE_NAMES + itf.SECTION_NAMES
+    assert itf.CONTROLLER_STATUS_NAMES[:4] == (
         "solve_time_ms", "status", "cost", "max_violation",
     )  # fmt: skip
-    assert {"slack", "iterations", "deadline_miss"} <= set(interfaces.CONTROLLER_STATUS_NAMES)
+    assert {"slack", "iterations", "deadline_miss"} <= set(itf.CONTROLLER_STATUS_NAMES)
     assert {
         "p_CC_bar", "p_GG_bar", "MR_CC", "MR_GG", "MR_PI", "omega_H_rpm", "omega_O_rpm",
         "thrust_kN", "mdot_total_kg_s",
-    } <= set(interfaces.OUTPUT_NAMES)  # fmt: skip
+    } <= set(itf.OUTPUT_NAMES)  # fmt: skip
 
 
 @pytest.mark.parametrize(
     ("names", "size"),
     [
-        pytest.param(interfaces.STATE_NAMES, 12, id="state"),
-        pytest.param(interfaces.SECTION_NAMES, 5, id="sections"),
-        pytest.param(interfaces.ANGLE_NAMES, 5, id="angles"),
-        pytest.param(interfaces.SETPOINT_NAMES, 4, id="setpoint"),
-        pytest.param(interfaces.REFERENCE_NAMES, 17, id="reference"),
-        pytest.param(interfaces.OUTPUT_NAMES, len(interfaces.OUTPUT_NAMES), id="outputs"),
-        pytest.param(interfaces.CONTROLLER_STATUS_NAMES, 7, id="controller-status"),
+        pytest.param(itf.STATE_NAMES, 12, id="state"),
+        pytest.param(itf.SECTION_NAMES, 5, id="sections"),
+        pytest.param(itf.ANGLE_NAMES, 5, id="angles"),
+        pytest.param(itf.SETPOINT_NAMES, 4, id="setpoint"),
+        pytest.param(itf.REFERENCE_NAMES, 17, id="reference"),
+        pytest.param(itf.OUTPUT_NAMES, len(itf.OUTPUT_NAMES), id="outputs"),
+        pytest.param(itf.CONTROLLER_STATUS_NAMES, 7, id="controller-status"),
     ],
 )
 def test_vector_sizes_and_unique_names(names, size):
@@ -56,32 +56,32 @@ def test_vector_sizes_and_unique_names(names, size):
 
 def test_registry_covers_every_vector_topic_with_its_qos():
     expected = {
-        "/lpre/setpoint": interfaces.SETPOINT_NAMES,
-        "/lpre/reference": interfaces.REFERENCE_NAMES,
-        "/lpre/state": interfaces.STATE_NAMES,
-        "/lpre/outputs": interfaces.OUTPUT_NAMES,
-        "/lpre/valve_sections_cmd": interfaces.SECTION_NAMES,
-        "/lpre/valve_angles_cmd": interfaces.ANGLE_NAMES,
-        "/lpre/valve_angles": interfaces.ANGLE_NAMES,
-        "/lpre/controller_status": interfaces.CONTROLLER_STATUS_NAMES,
+        "/lpre/setpoint": itf.SETPOINT_NAMES,
+        "/lpre/reference": itf.REFERENCE_NAMES,
+        "/lpre/state": itf.STATE_NAMES,
+        "/lpre/outputs": itf.OUTPUT_NAMES,
+        "/lpre/valve_sections_cmd": itf.SECTION_NAMES,
+        "/lpre/valve_angles_cmd": itf.ANGLE_NAMES,
+        "/lpre/valve_angles": itf.ANGLE_NAMES,
+        "/lpre/controller_status": itf.CONTROLLER_STATUS_NAMES,
     }
-    assert {topic: entry.names for topic, entry in interfaces.VECTOR_TOPICS.items()} == expected
-    for topic, entry in interfaces.VECTOR_TOPICS.items():
+    assert {topic: entry.names for topic, entry in itf.VECTOR_TOPICS.items()} == expected
+    for topic, entry in itf.VECTOR_TOPICS.items():
         assert entry.topic == topic
-        latched = topic == interfaces.TOPIC_REFERENCE
+        latched = topic == itf.TOPIC_REFERENCE
         assert entry.qos.transient_local is latched
         assert entry.qos.depth == (1 if latched else 2000)
-    assert interfaces.qos_for("/clock") == interfaces.CLOCK_QOS
+    assert itf.qos_for("/clock") == itf.CLOCK_QOS
     with pytest.raises(KeyError, match=r"unknown topic '/lpre/nope'; known topics: /clock, "):
-        interfaces.qos_for("/lpre/nope")
+        itf.qos_for("/lpre/nope")
 
 
 @pytest.mark.ros
 def test_qos_specs_build_rclpy_profiles():
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
-    latched = interfaces.LATCHED_QOS.to_rclpy()
-    data = interfaces.DATA_QOS.to_rclpy()
+    latched = itf.LATCHED_QOS.to_rclpy()
+    data = itf.DATA_QOS.to_rclpy()
 
     assert latched.durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert latched.depth == 1
@@ -106,7 +106,7 @@ def test_interfaces_imports_no_rclpy():
 
 def test_pack_follows_layout_contract():
     values = np.linspace(0.5, 1.6, 12)
-    msg = pack(1.75, values, interfaces.STATE_NAMES)
+    msg = pack(1.75, values, itf.STATE_NAMES)
 
     assert isinstance(msg, Float64MultiArray)
     assert list(msg.data) == [1.75, *values]
@@ -120,7 +120,7 @@ def test_pack_follows_layout_contract():
 
 @pytest.mark.parametrize(
     "names",
-    [pytest.param(entry.names, id=entry.topic) for entry in interfaces.VECTOR_TOPICS.values()],
+    [pytest.param(entry.names, id=entry.topic) for entry in itf.VECTOR_TOPICS.values()],
 )
 def test_pack_unpack_round_trip(names):
     rng = np.random.default_rng(len(names))
@@ -134,8 +134,8 @@ def test_pack_unpack_round_trip(names):
 
 
 def test_unpack_returns_a_copy():
-    msg = pack(0.0, [1.0, 2.0, 3.0, 4.0], interfaces.SETPOINT_NAMES)
-    _, values = unpack(msg, interfaces.SETPOINT_NAMES)
+    msg = pack(0.0, [1.0, 2.0, 3.0, 4.0], itf.SETPOINT_NAMES)
+    _, values = unpack(msg, itf.SETPOINT_NAMES)
     values[0] = 99.0
     assert msg.data[1] == 1.0
 
@@ -144,27 +144,27 @@ def test_unpack_returns_a_copy():
     ("t", "values", "names", "match"),
     [
         pytest.param(
-            0.0, [1.0] * 11, interfaces.STATE_NAMES,
+            0.0, [1.0] * 11, itf.STATE_NAMES,
             r"expected a vector of 12 values \(omega_H, .*\), got shape \(11,\)",
             id="too-few-values",
         ),
         pytest.param(
-            0.0, np.ones((2, 5)), interfaces.SECTION_NAMES,
+            0.0, np.ones((2, 5)), itf.SECTION_NAMES,
             r"expected a vector of 5 values .*got shape \(2, 5\)",
             id="matrix",
         ),
         pytest.param(
-            float("nan"), [1.0] * 4, interfaces.SETPOINT_NAMES,
+            float("nan"), [1.0] * 4, itf.SETPOINT_NAMES,
             r"simulation time t must be finite, got nan",
             id="nan-time",
         ),
         pytest.param(
-            0.0, [1.0, float("inf"), 6.0, float("nan")], interfaces.SETPOINT_NAMES,
+            0.0, [1.0, float("inf"), 6.0, float("nan")], itf.SETPOINT_NAMES,
             r"refusing to pack non-finite values: MR_PI_r=inf, MR_GG_r=nan",
             id="non-finite-values",
         ),
         pytest.param(
-            0.0, ["a"] * 4, interfaces.SETPOINT_NAMES,
+            0.0, ["a"] * 4, itf.SETPOINT_NAMES,
             r"cannot pack 5 elements \(t \+ 4 setpoint\)",
             id="not-numbers",
         ),
@@ -200,7 +200,7 @@ def _message(data, label=None, size=None, stride=None, dims=1):
     return msg
 
 
-STATE_LABEL = interfaces.label_for(interfaces.STATE_NAMES)
+STATE_LABEL = itf.label_for(itf.STATE_NAMES)
 
 
 @pytest.mark.parametrize(
@@ -272,15 +272,15 @@ STATE_LABEL = interfaces.label_for(interfaces.STATE_NAMES)
 )
 def test_unpack_rejects_malformed_messages(msg, match):
     with pytest.raises(MessageError, match=match):
-        unpack(msg, interfaces.STATE_NAMES, topic=interfaces.TOPIC_STATE)
+        unpack(msg, itf.STATE_NAMES, topic=itf.TOPIC_STATE)
 
 
 @pytest.mark.parametrize(
     ("names", "kind"),
     [
-        pytest.param(interfaces.SECTION_NAMES, "5 valve sections", id="sections"),
-        pytest.param(interfaces.ANGLE_NAMES, "5 valve angles", id="angles"),
-        pytest.param(interfaces.REFERENCE_NAMES, "17 reference", id="reference"),
+        pytest.param(itf.SECTION_NAMES, "5 valve sections", id="sections"),
+        pytest.param(itf.ANGLE_NAMES, "5 valve angles", id="angles"),
+        pytest.param(itf.REFERENCE_NAMES, "17 reference", id="reference"),
         pytest.param(("a", "b"), "2 values", id="unregistered-names"),
     ],
 )
@@ -292,4 +292,4 @@ def test_unpack_error_names_the_vector_kind_without_topic(names, kind):
 
 def test_message_error_is_a_value_error():
     with pytest.raises(ValueError):
-        unpack(Float64MultiArray(), interfaces.SETPOINT_NAMES)
+        unpack(Float64MultiArray(), itf.SETPOINT_NAMES)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from dds_peer import TICK_S, expected_values
-from lpre_plant.graph import contract as interfaces
+from lpre_plant.graph import contract
 from rosproc import HELPERS, stop
 
 PEER = HELPERS / "dds_peer.py"
@@ -34,7 +34,7 @@ def test_ros_env_isolates_the_domain(ros_env_factory):
 def test_packed_messages_cross_processes_on_own_domain_only(ros_env_factory, ros_processes):
     env = ros_env_factory()
     other_env = ros_env_factory()
-    names = interfaces.STATE_NAMES
+    names = contract.STATE_NAMES
 
     listener = ros_processes([PEER, "sub", "--max-messages", "5"], env)
     outsider = ros_processes([PEER, "sub"], other_env)

@@ -202,7 +202,7 @@ class PlantExtras:
     # "precisely tuned for the standard case"), so the plant's turbine
     # efficiency is raised until the nominal command settles at p_CC = 1:
     # lpre_plant.model.trim.solve_turbine_trim() gives 1.023258 (brentq on p_CC at
-    # 5 s of the nominal open-loop run); tests/test_plant_trim.py checks it.
+    # 5 s of the nominal open-loop run); tests/plant/model/test_trim.py checks it.
     turbine_efficiency_trim: float = 1.023258
 
 

@@ -6,7 +6,7 @@ nominal command leaves it 3.3 % low in p_CC. A real engine's nominal command
 is tuned on that engine, so the bench tunes the plant instead: one efficiency
 factor on both turbines, found by Brent's method on p_CC after `settle_s` of
 the nominal open-loop run. `solve_turbine_trim()` recomputes the value kept
-in parameters.py; tests/test_plant_trim.py checks the kept value.
+in parameters.py; tests/plant/model/test_trim.py checks the kept value.
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ from typing import Any
 import yaml
 
 from lpre_plant.errors import RecordingError
-from lpre_plant.graph import contract as interfaces
+from lpre_plant.graph import contract as itf
 
 __all__ = [
     "CLOCK_TYPE",
@@ -58,11 +58,11 @@ MAX_LOG_TIME_NS = 2**64 - 1
 
 def msgtype_for(topic: str) -> str:
     """The message type of a topic of the graph (``/clock`` or a vector topic)."""
-    if topic == interfaces.TOPIC_CLOCK:
+    if topic == itf.TOPIC_CLOCK:
         return CLOCK_TYPE
-    if topic in interfaces.VECTOR_TOPICS:
+    if topic in itf.VECTOR_TOPICS:
         return VECTOR_TYPE
-    known = ", ".join([interfaces.TOPIC_CLOCK, *interfaces.VECTOR_TOPICS])
+    known = ", ".join([itf.TOPIC_CLOCK, *itf.VECTOR_TOPICS])
     raise RecordingError(f"unknown topic {topic!r}: not in the topic contract ({known})")
 
 

@@ -60,7 +60,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 
 from lpre_plant.errors import ParameterError, RecordingError
-from lpre_plant.graph import contract as interfaces
+from lpre_plant.graph import contract as itf
 from lpre_plant.graph.node_support import EXIT_OK, declare_run_mode, run_node
 from lpre_plant.recording.qos import OfferedQos
 from lpre_plant.recording.reader import iter_raw, read_info
@@ -158,7 +158,7 @@ def publisher_qos(
     keep-last writer drops unacknowledged samples when its history is full.
     A latched topic keeps its depth, so a late subscriber gets the last value.
     """
-    contract = interfaces.qos_for(topic) if _in_contract(topic) else None
+    contract = itf.qos_for(topic) if _in_contract(topic) else None
     reliability = ReliabilityPolicy.RELIABLE
     durability = (
         DurabilityPolicy.TRANSIENT_LOCAL
@@ -186,7 +186,7 @@ def wait_acked(publishers: Sequence[Publisher], timeout_s: float) -> None:
 
 
 def _in_contract(topic: str) -> bool:
-    return topic == interfaces.TOPIC_CLOCK or topic in interfaces.VECTOR_TOPICS
+    return topic == itf.TOPIC_CLOCK or topic in itf.VECTOR_TOPICS
 
 
 def _message_class(msgtype: str) -> type:
@@ -216,8 +216,8 @@ class Player(Node):
                 f"{self.settings.input.name} has no topic {', '.join(missing)}; "
                 f"it holds: {', '.join(recorded) or 'no topics'}"
             )
-        if self.settings.clock and interfaces.TOPIC_CLOCK in topics:
-            topics.remove(interfaces.TOPIC_CLOCK)  # /clock comes from the log times instead
+        if self.settings.clock and itf.TOPIC_CLOCK in topics:
+            topics.remove(itf.TOPIC_CLOCK)  # /clock comes from the log times instead
         self.topics = tuple(topics)
         self.messages = sorted(
             iter_raw(self.settings.input, self.topics), key=lambda m: m.log_time_ns
@@ -237,8 +237,8 @@ class Player(Node):
             ticks = len({m.log_time_ns for m in self.messages})
             self.clock_publisher = self.create_publisher(
                 Clock,
-                interfaces.TOPIC_CLOCK,
-                publisher_qos(interfaces.TOPIC_CLOCK, (), depth, ticks),
+                itf.TOPIC_CLOCK,
+                publisher_qos(itf.TOPIC_CLOCK, (), depth, ticks),
             )
         refuse_parameter_changes(self, "player parameters are fixed while playing")
         self.get_logger().info(

@@ -15,7 +15,7 @@ from typing import Any
 import yaml
 
 from lpre_plant.errors import RecordingError
-from lpre_plant.graph import contract as interfaces
+from lpre_plant.graph import contract as itf
 from lpre_plant.recording.layout import INFINITE_NS, NS_PER_S
 
 __all__ = ["OfferedQos", "parse_offered_qos"]
@@ -68,7 +68,7 @@ class OfferedQos:
                 raise RecordingError(f"QoS {key} must be 0..{INFINITE_NS} ns")
 
     @classmethod
-    def from_spec(cls, spec: interfaces.QosSpec) -> OfferedQos:
+    def from_spec(cls, spec: itf.QosSpec) -> OfferedQos:
         """The profile a publisher built from the contract's `QosSpec` offers."""
         return cls(
             depth=spec.depth,

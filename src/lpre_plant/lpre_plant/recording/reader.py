@@ -21,7 +21,7 @@ import yaml
 from mcap.records import Statistics
 
 from lpre_plant.errors import MessageError, RecordingError
-from lpre_plant.graph import contract as interfaces
+from lpre_plant.graph import contract as itf
 from lpre_plant.recording.cdr import decode_clock_ns, decode_vector
 from lpre_plant.recording.layout import METADATA_KEY, METADATA_NAME, NS_PER_S, VECTOR_TYPE
 from lpre_plant.recording.qos import OfferedQos, parse_offered_qos
@@ -272,7 +272,7 @@ def read_vectors(
 def _series(
     topic: str, rows: list[tuple[int, np.ndarray]], label: str | None, check_contract: bool
 ) -> VectorSeries:
-    contract = interfaces.VECTOR_TOPICS.get(topic)
+    contract = itf.VECTOR_TOPICS.get(topic)
     if label is None:
         names = contract.names if contract else ()
     else:
@@ -291,7 +291,7 @@ def read_clock(path: str | os.PathLike[str], *, allow_truncated: bool = False) -
     """The recorded /clock in log-time order [s]."""
     pairs = sorted(
         (msg.log_time_ns, decode_clock_ns(msg.data))
-        for msg in iter_raw(path, interfaces.TOPIC_CLOCK, allow_truncated=allow_truncated)
+        for msg in iter_raw(path, itf.TOPIC_CLOCK, allow_truncated=allow_truncated)
     )
     array = np.array(pairs, dtype=np.int64).reshape(len(pairs), 2) / NS_PER_S
     return ClockSeries(t_log=array[:, 0].copy(), t=array[:, 1].copy())

@@ -62,7 +62,7 @@ from std_msgs.msg import Float64MultiArray
 
 from lpre_plant import __version__
 from lpre_plant.errors import MessageError, ParameterError, RecordingError
-from lpre_plant.graph import contract as interfaces
+from lpre_plant.graph import contract as itf
 from lpre_plant.graph.input_pump import InputPump, spin_until_quiet
 from lpre_plant.graph.node_support import EXIT_FAILED, EXIT_OK, declare_run_mode, run_node
 from lpre_plant.recording.cdr import message_time_ns
@@ -90,7 +90,7 @@ __all__ = [
 ]
 
 #: /clock and every vector topic of the contract.
-DEFAULT_TOPICS: tuple[str, ...] = (interfaces.TOPIC_CLOCK, *interfaces.VECTOR_TOPICS)
+DEFAULT_TOPICS: tuple[str, ...] = (itf.TOPIC_CLOCK, *itf.VECTOR_TOPICS)
 _MESSAGE_CLASSES = {CLOCK_TYPE: Clock, VECTOR_TYPE: Float64MultiArray}
 # After a stop is asked for: keep taking messages until none came for this long.
 _DRAIN_QUIET_S = 0.3
@@ -171,7 +171,7 @@ def refuse_parameter_changes(node: Node, reason: str) -> None:
 
 
 def _subscription_qos(topic: str, depth: int) -> QoSProfile:
-    spec = interfaces.qos_for(topic)
+    spec = itf.qos_for(topic)
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=depth,
@@ -262,7 +262,7 @@ class Recorder(Node):
         infos = self.get_publishers_info_by_topic(topic)
         profiles = [offered_qos(info.qos_profile) for info in infos]
         if not profiles:  # the publisher left already: say what the contract offers
-            profiles = [OfferedQos.from_spec(interfaces.qos_for(topic))]
+            profiles = [OfferedQos.from_spec(itf.qos_for(topic))]
         hashes = {str(getattr(info, "topic_type_hash", "")) for info in infos}
         hashes.discard("")
         type_hash = hashes.pop() if len(hashes) == 1 else None
