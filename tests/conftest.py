@@ -1,7 +1,7 @@
 """Shared fixtures and markers of the bench's test suite.
 
 Markers (registered here; pytest runs with --strict-markers):
-- ``slow``: takes more than about 30 s;
+- ``slow``: takes more than about 5 s;
 - ``ros``: starts ROS 2 processes or an rclpy context;
 - ``e2e``: runs the whole SIL graph through scripts/run_sil.sh or scripts/sil.py.
 
@@ -30,7 +30,9 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    config.addinivalue_line("markers", "slow: takes more than about 30 s")
+    config.addinivalue_line(
+        "markers", "slow: takes more than about 5 s (left out of the inner loop)"
+    )
     config.addinivalue_line(
         "markers", "ros: starts ROS 2 processes or an rclpy context (DDS middleware)"
     )

@@ -138,6 +138,7 @@ def latest(got):
     return got[-1]
 
 
+@pytest.mark.slow
 def test_reference_is_latched_and_follows_the_setpoint_parameter(
     ros_processes, ros_env, client, library
 ):
@@ -174,6 +175,7 @@ def test_reference_is_latched_and_follows_the_setpoint_parameter(
         pytest.param([1.0, 5.0, 6.0, 1.0], "breaks operational limits", id="overspeed"),
     ],
 )
+@pytest.mark.slow
 def test_refused_setpoint_publishes_nothing_and_keeps_the_reference(
     ros_processes, ros_env, client, library, value, match
 ):

@@ -85,6 +85,7 @@ def test_colcon_finds_the_three_packages_through_the_symlink(repo_root, tmp_path
     assert rows == dict.fromkeys(PACKAGES, "(ros.ament_python)")
 
 
+@pytest.mark.slow
 def test_colcon_build_installs_a_working_lpre_info(repo_root, tmp_path):
     source = repo_root / "ros2_ws" / "src"
     before = sorted(p.relative_to(repo_root) for p in (repo_root / "src").rglob("*.egg-info"))

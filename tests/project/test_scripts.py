@@ -58,6 +58,7 @@ def test_run_sil_rejects_bad_arguments(repo_root, args, message):
     assert "bootstrap" not in result.stderr  # refused before any set-up
 
 
+@pytest.mark.slow
 def test_test_sh_fails_when_no_test_is_collected(repo_root):
     result = run_script(repo_root, "test.sh", "tests/project/test_lint.py",
                         "-k", "no_test_has_this_name")

@@ -48,6 +48,7 @@ def _estimator(mpc: MPCController, max_shift: float = 1.0) -> OffsetFreeEstimato
 
 
 @pytest.mark.parametrize("path", ["daqp", "ipopt"])
+@pytest.mark.slow
 def test_zero_shift_is_bit_for_bit_the_unshifted_problem(model, path):
     # two controllers with the same history: DAQP warm-starts from the last solve
     mpc_a, mpc_b = _mpc(model), _mpc(model)

@@ -102,6 +102,7 @@ def _compare(mpc: MPCController, samples) -> Counter:
     return paths
 
 
+@pytest.mark.slow
 def test_paths_agree_on_a_few_samples(mpc):
     paths = _compare(mpc, _samples(n_refs=3, per_ref=4, seed=3))
     assert sum(v for k, v in paths.items() if k.startswith("daqp") or k == "ipopt") == 12
@@ -128,6 +129,7 @@ VARIANTS = {
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
+@pytest.mark.slow
 def test_paths_agree_for_the_formulation_options(variant):
     """Each option changes both paths alike (scenario ellipsoids: cutting planes)."""
     mpc = MPCController(build_fs(), MPCSettings(**VARIANTS[variant]))

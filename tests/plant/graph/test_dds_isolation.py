@@ -31,6 +31,7 @@ def test_ros_env_isolates_the_domain(ros_env_factory):
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 def test_packed_messages_cross_processes_on_own_domain_only(ros_env_factory, ros_processes):
     env = ros_env_factory()
     other_env = ros_env_factory()

@@ -86,6 +86,7 @@ def check_equal(probe_out: Path, run) -> None:
     assert np.allclose(np.diff(cmd[:, 0]), 0.01, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_lockstep_graph_equals_in_process_run(ros_processes, ros_env, tmp_path, in_process_runs):
     plant, probe, probe_out = start_graph(ros_processes, ros_env, tmp_path, seed=-1)
     assert wait_exit(plant, 120) == 0, plant.transcript()
@@ -93,6 +94,7 @@ def test_lockstep_graph_equals_in_process_run(ros_processes, ros_env, tmp_path, 
     check_equal(probe_out, in_process_runs[-1])
 
 
+@pytest.mark.slow
 def test_two_graphs_on_two_domains_do_not_cross_talk(ros_processes, ros_env_factory, tmp_path,
                                                      in_process_runs):
     runs = [start_graph(ros_processes, ros_env_factory(), tmp_path, seed=s) for s in (-1, 5)]
@@ -103,6 +105,7 @@ def test_two_graphs_on_two_domains_do_not_cross_talk(ros_processes, ros_env_fact
         check_equal(out, in_process_runs[seed])
 
 
+@pytest.mark.slow
 def test_nodes_drop_malformed_messages_and_keep_running(ros_processes, ros_env, tmp_path):
     """Wrong size, wrong labels and NaN on the conversion's input: logged, counted,
     nothing published for them, and a good message still goes through."""
@@ -117,6 +120,7 @@ def test_nodes_drop_malformed_messages_and_keep_running(ros_processes, ros_env, 
     assert len(errors) == 3, conv.transcript()
 
 
+@pytest.mark.slow
 def test_actuator_follows_a_step_as_a_rate_limited_second_order_servo(
         ros_processes, ros_env, tmp_path):
     from lpre_plant.model.run_config import servo_at_start
@@ -153,6 +157,7 @@ def test_conversion_round_trip_over_topics(ros_processes, ros_env, tmp_path):
     assert np.max(np.abs(sections_from_angles(back[:, 1:]) - sent[:, 1:])) < 1e-12
 
 
+@pytest.mark.slow
 def test_plant_outputs_respond_to_the_valve_angles(ros_processes, ros_env, tmp_path):
     finals = []
     for i, open_rad in enumerate((0.0, 0.3)):

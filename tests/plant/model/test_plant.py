@@ -57,6 +57,7 @@ def test_continuous_phase_starts_spun_up_and_lit(nominal_run):
     assert np.all(x[:2] > 0.6)
 
 
+@pytest.mark.slow
 def test_stiff_integration_matches_explicit_reference():
     """Rosenbrock ticks vs fixed-step RK4 at 1e-5 s over the whole 0-3 s start-up."""
     plant = build_plant()

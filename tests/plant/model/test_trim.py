@@ -37,6 +37,7 @@ def test_untrimmed_plant_is_low_and_trim_moves_it(settled):
     assert untrimmed[P_CC] < settled[P_CC] < settled_nominal_state(1.03)[P_CC]
 
 
+@pytest.mark.slow
 def test_kept_trim_is_the_solved_one():
     kept = nominal_plant_extras().turbine_efficiency_trim
     assert solve_turbine_trim(xtol=1e-7) == pytest.approx(kept, abs=2e-6)
