@@ -7,8 +7,11 @@ gives p_CC_r = x_r[2] and the reference mixture ratios of the x_r flows; a
 recording without it falls back to /lpre/setpoint), computes the KPIs of
 lpre_plant.evaluation.kpis (the sectional velocity limits included unless --no-rates),
 writes DIR/kpis.json and four PNG plots (p_cc, mixture_ratios,
-speeds, sections) and prints the KPI table. Exit status 0, or 2 for a missing
-file, a missing topic or unusable data.
+speeds, sections) and prints the KPI table. Messages the nodes would drop
+are skipped and counted (one line on stderr, and "skipped_messages" in
+kpis.json). Exit status 0, or 2 (one line on stderr) for a missing file, a
+missing topic, unusable data, or a truncated or damaged file without
+--allow-truncated (which then reads every readable record).
 
 The work is `lpre_plant.evaluation.report.report_recording` (--allow-truncated
 reads a recording whose writer was killed). States are non-dimensional by the
@@ -18,13 +21,16 @@ nominal engine's equilibrium (`engine_scaling(build_engine())`).
 from __future__ import annotations
 
 import argparse
+import json
 import pathlib
 import sys
+import warnings
 from collections.abc import Sequence
 
 from lpre_plant.evaluation.kpis import KpiWindow
-from lpre_plant.evaluation.recorded_run import U_SOURCES
+from lpre_plant.evaluation.recorded_run import U_SOURCES, describe_skipped
 from lpre_plant.evaluation.report import format_table, report_recording
+from lpre_plant.recording.scan import TruncatedRecordingWarning
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -54,15 +60,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     scaling = engine_scaling(build_engine())
     try:
         window = KpiWindow(t_start_s=args.t_start, final_window_s=args.final_window)
-        report = report_recording(args.recording, scaling, out, u_source=args.u_source,
-                                  window=window, check_rates=args.check_rates,
-                                  allow_truncated=args.allow_truncated)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", TruncatedRecordingWarning)
+            report = report_recording(args.recording, scaling, out, u_source=args.u_source,
+                                      window=window, check_rates=args.check_rates,
+                                      allow_truncated=args.allow_truncated)
+        for warning in caught:
+            print(f"report.py: warning: {warning.message}", file=sys.stderr)
     except ImportError as err:
         print(f"report.py: cannot read MCAP recordings here: {err}", file=sys.stderr)
         return 2
     except (ValueError, RuntimeError, OSError) as err:  # KpiError, RecordingError, ...
         print(f"report.py: {args.recording}: {err}", file=sys.stderr)
         return 2
+    kpis_json = json.loads(report.files[0].read_text()) if report.files else {}
+    skipped = kpis_json.get("source", {}).get("skipped_messages")
+    if skipped:
+        print(f"report.py: skipped messages the nodes would drop: {describe_skipped(skipped)}",
+              file=sys.stderr)
     print(format_table(report.kpis))
     print(f"wrote {', '.join(str(p) for p in report.files)}")
     return 0

@@ -8,6 +8,7 @@ reads it with rosbags, two readers that share no code with the writer.
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,9 @@ from recording_peer import REFERENCE_T_S, STREAM_TOPICS, clock_message, expected
 
 __all__ = [
     "ALL_PEER_TOPICS",
+    "DAMAGES",
+    "damaged_copy",
+    "record_offsets",
     "check_layout",
     "check_vector_messages",
     "fill_recording",
@@ -104,8 +108,8 @@ def check_layout(path: Path) -> None:
             assert yaml.safe_load(channel.metadata["offered_qos_profiles"])
         assert summary.chunk_indexes
         assert all(index.message_index_offsets for index in summary.chunk_indexes)
-        assert [m.name for m in summary.metadata_indexes] == ["rosbag2"]
-        (metadata,) = list(reader.iter_metadata())
+        assert "rosbag2" in [m.name for m in summary.metadata_indexes]
+        (metadata,) = [m for m in reader.iter_metadata() if m.name == "rosbag2"]
         info = yaml.safe_load(metadata.metadata["serialized_metadata"])
     stats = summary.statistics
     assert info["version"] == 9 and info["storage_identifier"] == "mcap"
@@ -118,3 +122,42 @@ def check_layout(path: Path) -> None:
         assert entry["message_count"] == stats.channel_message_counts.get(channel_id, 0)
         assert entry["topic_metadata"]["type"] == summary.schemas[channel.schema_id].name
 
+
+
+def record_offsets(data: bytes) -> list[tuple[int, int, int]]:
+    """(offset, opcode, length) of the top-level records of an intact MCAP file."""
+    out, pos = [], 8
+    while pos + 9 <= len(data):
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        out.append((pos, opcode, length))
+        if opcode == 0x02:  # footer
+            break
+        pos += 9 + length
+    return out
+
+
+def _flip(data: bytes, offset: int, mask: int = 0xFF) -> bytes:
+    return data[:offset] + bytes([data[offset] ^ mask]) + data[offset + 1 :]
+
+
+def _chunk(data: bytes, index: int) -> tuple[int, int, int]:
+    return [r for r in record_offsets(data) if r[1] == 0x06][index]
+
+
+#: name -> how to damage the bytes of an intact recording of several chunks.
+DAMAGES = {
+    "magic": lambda d: _flip(d, 3),
+    "header": lambda d: _flip(d, 8 + 9 + 2),  # the header's profile length
+    "record-length": lambda d: _flip(d, _chunk(d, 1)[0] + 6),  # a chunk length x 2^40
+    "chunk": lambda d: _flip(d, _chunk(d, 1)[0] + 300),  # a byte of a chunk's messages
+    "cut": lambda d: d[: len(d) // 2],
+    "empty": lambda d: b"",
+    "text": lambda d: b"this is not a recording\n" * 40,
+}
+
+
+def damaged_copy(intact: Path, name: str, folder: Path) -> Path:
+    """``folder/NAME.mcap``: ``intact`` damaged as `DAMAGES` [name] says."""
+    path = folder / f"{name}.mcap"
+    path.write_bytes(DAMAGES[name](intact.read_bytes()))
+    return path

@@ -34,9 +34,10 @@ from builtin_interfaces.msg import Time
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from lpre_plant.graph import contract as itf
 from lpre_plant.graph.input_pump import spin_until_quiet
@@ -44,6 +45,7 @@ from lpre_plant.recording.player_node import wait_acked
 from lpre_plant.recording.recorder_node import StopSignals
 
 __all__ = [
+    "HOSTILE_FALLBACK",
     "REFERENCE_T_S",
     "SECTIONS_EVERY",
     "STREAM_TOPICS",
@@ -52,6 +54,7 @@ __all__ = [
     "clock_message",
     "expected_counts",
     "expected_values",
+    "hostile_messages",
     "main",
     "tick_time",
 ]
@@ -84,6 +87,41 @@ def expected_counts(ticks: int) -> dict[str, int]:
         itf.TOPIC_OUTPUTS: ticks,
         itf.TOPIC_SECTIONS_CMD: len(range(0, ticks, SECTIONS_EVERY)),
     }
+
+
+def _vector_raw(data, label: str, dims: int = 1) -> bytes:
+    msg = Float64MultiArray(data=[float(v) for v in data])
+    msg.layout.dim = [MultiArrayDimension(label=label, size=len(data), stride=len(data))] * dims
+    return serialize_message(msg)
+
+
+def hostile_messages(t: float) -> dict[str, bytes]:
+    """Serialized /lpre/state messages a node drops, by name: stamps of 1e300, 1e10 s,
+    NaN, inf and -1, a NaN value, two dims, 5 values, wrong labels, a label that is not
+    UTF-8 and bytes that are not CDR of a Float64MultiArray."""
+    names = itf.STATE_NAMES
+    label = itf.label_for(names)
+    values = expected_values(itf.TOPIC_STATE, t)
+    good = serialize_message(itf.pack(t, values, names))
+    return {
+        "1e300": _vector_raw([1e300, *values], label),
+        "1e10": _vector_raw([1e10, *values], label),
+        "nan-stamp": _vector_raw([float("nan"), *values], label),
+        "inf-stamp": _vector_raw([float("inf"), *values], label),
+        "negative": _vector_raw([-1.0, *values], label),
+        "nan-value": _vector_raw([t, float("nan"), *values[1:]], label),
+        "two-dims": _vector_raw([t, *values], label, dims=2),
+        "size-5": _vector_raw([t, *values[:4]], label),
+        "labels": _vector_raw([t, *values], "t," + ",".join("abcdefghijkl")),
+        "not-utf8": good.replace(b"omega_H", b"\xff\xfe\xfdga_H", 1),
+        "garbage": b"\x00\x01\x00\x00\xff\xff\xff\x7f",
+    }
+
+
+#: What the recorder logs each of `hostile_messages` at: None at its stamp, else the cause.
+HOSTILE_FALLBACK = {"1e300": "out of span", "1e10": "out of span", "nan-stamp": "non-finite",
+                    "inf-stamp": "non-finite", "negative": "out of span",
+                    "garbage": "undecodable"}
 
 
 def clock_message(t: float) -> Clock:
@@ -120,6 +158,13 @@ class Talker(Node):
         self.send(itf.TOPIC_OUTPUTS, t)
         if k % SECTIONS_EVERY == 0:
             self.send(itf.TOPIC_SECTIONS_CMD, t)
+
+    def send_hostile(self, k: int) -> None:
+        """After tick ``k``: the ``k``-th of `hostile_messages`, if there is one, on /lpre/state."""
+        hostile = list(hostile_messages(tick_time(k)).values())
+        if k < len(hostile):
+            self.pubs[itf.TOPIC_STATE].publish(hostile[k])
+            self.sent[itf.TOPIC_STATE] += 1
 
     def matched(self, subscribers: int, topics: Sequence[str]) -> bool:
         publishers = [self.clock_pub if t == itf.TOPIC_CLOCK else self.pubs[t] for t in topics]
@@ -181,6 +226,8 @@ def run_pub(args: argparse.Namespace, stopper: StopSignals,
     start = time.monotonic()
     for k in range(args.ticks):
         node.tick(k)
+        if args.hostile:
+            node.send_hostile(k)
         time.sleep(max(0.0, start + (k + 1) * args.period_s - time.monotonic()))
     node.wait_acked()
     emit("done", role="pub", sent=node.sent, publish_s=time.monotonic() - start)
@@ -225,6 +272,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="pub: topics whose subscriptions to wait for",
     )
     parser.add_argument("--exit-when-done", action="store_true")
+    parser.add_argument("--hostile", action="store_true",
+                        help="pub: also one of hostile_messages on /lpre/state per tick")
     parser.add_argument(
         "--topics", nargs="+", default=[itf.TOPIC_CLOCK, itf.TOPIC_REFERENCE, *STREAM_TOPICS]
     )

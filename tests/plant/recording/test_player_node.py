@@ -13,8 +13,17 @@ import numpy as np
 import pytest
 
 from lpre_plant.graph import contract as itf
-from recording_files import ALL_PEER_TOPICS, write_recording
-from recording_peer import REFERENCE_T_S, expected_counts, expected_values
+from lpre_plant.recording.writer import BagWriter
+from recording_files import (
+    ALL_PEER_TOPICS,
+    DAMAGES,
+    damaged_copy,
+    fill_recording,
+    ns,
+    vector_bytes,
+    write_recording,
+)
+from recording_peer import REFERENCE_T_S, expected_counts, expected_values, hostile_messages
 from rosproc import HELPERS, stop
 
 PEER = HELPERS / "recording_peer.py"
@@ -122,3 +131,36 @@ def test_player_refuses_a_topic_not_recorded(tmp_path, ros_env):
     assert result.returncode == 1
     assert "has no topic /lpre/valve_angles; it holds: /clock" in result.stderr
 
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_player_skips_stamps_outside_the_plausible_span(tmp_path, ros_env, ros_processes):
+    """One far-future log time and one far-future stamp: skipped, counted; no wait for years."""
+    recording = tmp_path / "future.mcap"
+    with BagWriter(recording) as writer:
+        fill_recording(writer, 20, 0.01)
+        writer.write(itf.TOPIC_STATE, 10**19, vector_bytes(itf.TOPIC_STATE, 1.7))
+        writer.write(itf.TOPIC_STATE, ns(1.6), hostile_messages(1.6)["1e10"])
+    listener = start_listener(ros_processes, ros_env, [itf.TOPIC_STATE])
+
+    player, _ = replay(ros_processes, ros_env, recording, "--topics", itf.TOPIC_STATE,
+                       "--rate", "1")
+
+    assert player.events("ready")[0]["skipped"] == 2
+    assert [m["t"] for m in received(listener)[itf.TOPIC_STATE]] == pytest.approx(
+        [1.5 + 0.01 * k for k in range(20)])
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_player_refuses_damaged_files_with_one_line(tmp_path, ros_env):
+    intact = write_recording(tmp_path / "run.mcap", ticks=200, chunk_size=2048)
+    for name in DAMAGES:
+        path = damaged_copy(intact, name, tmp_path)
+        result = subprocess.run(
+            [sys.executable, str(REPLAY), str(path), "--linger-s", "0"],
+            env=ros_env, capture_output=True, text=True, timeout=60,
+        )
+        assert result.returncode == 1, (name, result.stderr)
+        assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr, result.stderr

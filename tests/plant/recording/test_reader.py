@@ -5,14 +5,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from rclpy.serialization import serialize_message
 
 from lpre_plant.errors import RecordingError
 from lpre_plant.graph import contract as itf
-from lpre_plant.recording.layout import VECTOR_TYPE
+from lpre_plant.recording.layout import CLOCK_TYPE, VECTOR_TYPE
 from lpre_plant.recording.reader import read_clock, read_info, read_vectors
 from lpre_plant.recording.writer import BagWriter
 from recording_files import ns, vector_bytes, write_recording
-from recording_peer import expected_values
+from recording_peer import clock_message, expected_values, hostile_messages
 
 
 def test_read_vectors_gives_arrays_per_topic_in_log_time_order(tmp_path):
@@ -61,9 +62,11 @@ def test_read_vectors_refuses_missing_wrong_and_mislabelled_topics(tmp_path):
         writer.add_topic(itf.TOPIC_ANGLES, VECTOR_TYPE)
         # valve sections on the angle topic: labels A_... instead of alpha_...
         writer.write(itf.TOPIC_ANGLES, ns(1.5), vector_bytes(itf.TOPIC_SECTIONS_CMD, 1.5))
-    with pytest.raises(RecordingError, match="differ from the contract"):
-        read_vectors(odd)
-    assert read_vectors(odd, check_contract=False)[itf.TOPIC_ANGLES].names == itf.SECTION_NAMES
+    angles = read_vectors(odd)[itf.TOPIC_ANGLES]  # the nodes drop it: skipped, counted
+    assert len(angles) == 0 and dict(angles.skipped) == {"refused": 1}
+    assert "wrong labels on /lpre/valve_angles" in angles.first_skipped
+    loose = read_vectors(odd, check_contract=False)[itf.TOPIC_ANGLES]
+    assert loose.names == itf.SECTION_NAMES and len(loose) == 1
 
 
 def test_not_an_mcap_file_is_a_clear_error(tmp_path):
@@ -72,3 +75,44 @@ def test_not_an_mcap_file_is_a_clear_error(tmp_path):
     with pytest.raises(RecordingError, match="not an MCAP file"):
         read_info(path)
 
+
+
+HOSTILE = hostile_messages(1.6)
+HOSTILE_CAUSES = {"1e300": "stamp out of span", "1e10": "stamp out of span",
+                  "negative": "stamp out of span", "not-utf8": "undecodable",
+                  "garbage": "undecodable"}
+
+
+def test_read_vectors_skips_and_counts_what_the_nodes_drop(tmp_path):
+    path = tmp_path / "hostile.mcap"
+    clean = [1.5 + 0.01 * k for k in range(len(HOSTILE) + 1)]
+    with BagWriter(path) as writer:
+        writer.add_topic(itf.TOPIC_STATE, VECTOR_TYPE)
+        for k, t in enumerate(clean):
+            writer.write(itf.TOPIC_STATE, ns(t), vector_bytes(itf.TOPIC_STATE, t))
+            if k < len(HOSTILE):
+                writer.write(itf.TOPIC_STATE, ns(t), list(HOSTILE.values())[k])
+        writer.write(itf.TOPIC_STATE, 2**63 + 5, vector_bytes(itf.TOPIC_STATE, 1.7))
+
+    state = read_vectors(path)[itf.TOPIC_STATE]
+
+    np.testing.assert_array_equal(state.t, clean)  # every clean message, nothing else
+    np.testing.assert_array_equal(state.data[3], expected_values(itf.TOPIC_STATE, clean[3]))
+    expected: dict[str, int] = {"log time out of span": 1}
+    for name in HOSTILE:
+        cause = HOSTILE_CAUSES.get(name, "refused")
+        expected[cause] = expected.get(cause, 0) + 1
+    assert dict(state.skipped) == expected
+
+
+def test_read_clock_skips_clocks_out_of_span(tmp_path):
+    path = tmp_path / "clock.mcap"
+    with BagWriter(path) as writer:
+        writer.add_topic(itf.TOPIC_CLOCK, CLOCK_TYPE)
+        writer.write(itf.TOPIC_CLOCK, ns(1.5), serialize_message(clock_message(1.5)))
+        writer.write(itf.TOPIC_CLOCK, ns(1.5), serialize_message(clock_message(2e9)))
+        writer.write(itf.TOPIC_CLOCK, ns(1.5), b"\x00\x01")
+
+    clock = read_clock(path)
+
+    assert clock.t.tolist() == [1.5] and clock.skipped == 2

@@ -5,6 +5,7 @@ and refusing bad parameters."""
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
@@ -22,7 +23,13 @@ from lpre_plant.recording.layout import msgtype_for
 from lpre_plant.recording.reader import read_info, read_vectors
 from lpre_plant.recording.scan import TruncatedRecordingWarning
 from recording_files import check_layout, check_vector_messages, ns, read_with_rosbags
-from recording_peer import STREAM_TOPICS, expected_counts, tick_time
+from recording_peer import (
+    HOSTILE_FALLBACK,
+    STREAM_TOPICS,
+    expected_counts,
+    hostile_messages,
+    tick_time,
+)
 from rosproc import HELPERS, stop
 
 REPO = HELPERS.parent.parent
@@ -159,3 +166,36 @@ def test_recorder_refuses_to_overwrite(tmp_path, ros_env):
     assert result.returncode == 1 and "refusing to overwrite" in result.stderr
     assert output.read_bytes() == b"old"
 
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_recorder_records_hostile_messages_and_keeps_recording(tmp_path, ros_env, ros_processes):
+    """1e300, 1e10, NaN, inf and negative stamps, a non-UTF-8 label, two dims, wrong sizes
+    and labels on /lpre/state: all recorded (no usable stamp: at the receive time,
+    counted per cause), and every clean message after them too."""
+    ticks = 100
+    output = tmp_path / "hostile.mcap"
+    recorder = start_recorder(ros_processes, ros_env, output)
+
+    sent = publish(ros_processes, ros_env, ticks, "--hostile")
+    recorder.popen.send_signal(signal.SIGINT)
+    closed = recorder.wait_for_event("closed", 15.0)
+
+    assert recorder.popen.wait(timeout=10.0) == 0, recorder.transcript()
+    hostile = len(hostile_messages(1.5))
+    assert sent[itf.TOPIC_STATE] == ticks + hostile
+    assert closed["counts"] == sent  # every message recorded
+    expected: dict[str, int] = {}
+    for cause in HOSTILE_FALLBACK.values():
+        expected[cause] = expected.get(cause, 0) + 1
+    assert closed["fallbacks"] == {itf.TOPIC_STATE: expected}
+    assert closed["time_fallbacks"] == sum(expected.values())
+    info = read_info(output)
+    assert info.complete
+    assert json.loads(info.metadata["lpre_recorder"]["log_time_fallbacks"]) == closed["fallbacks"]
+    assert info.end_ns <= ns(tick_time(ticks - 1))  # fallbacks logged at a receive time
+    state = read_vectors(output)[itf.TOPIC_STATE]
+    np.testing.assert_allclose(state.t, [tick_time(k) for k in range(ticks)])
+    assert sum(state.skipped.values()) == hostile
+    assert "logged at their receive time: /lpre/state:" in recorder.transcript()

@@ -39,8 +39,10 @@ __all__ = [
     "U_SOURCES",
     "RunArrays",
     "arrays_from_series",
+    "describe_skipped",
     "load_run",
     "setpoint_from_reference",
+    "skipped_messages",
 ]
 
 #: Where u comes from: the commands, the actual angles, or the commands when recorded.
@@ -134,10 +136,33 @@ def load_run(path: pathlib.Path, scaling: Scaling, u_source: str = "auto",
 
     All vector topics are read, because read_vectors refuses a requested topic
     that is absent and the u and setpoint topics have fallbacks.
-    allow_truncated reads a recording whose writer was killed (no footer).
+    allow_truncated reads a recording whose writer was killed (no footer) or
+    that is damaged (its readable records). Messages the nodes would drop are
+    skipped by the reader; their counts go into source["skipped_messages"].
     """
     from lpre_plant.recording.reader import read_vectors
 
     series = read_vectors(path, allow_truncated=allow_truncated)
-    run = arrays_from_series(series, scaling, u_source)
-    return dataclasses.replace(run, source={"recording": str(path), **run.source})
+    skipped = skipped_messages(series)
+    try:
+        run = arrays_from_series(series, scaling, u_source)
+    except KpiError as err:
+        if not skipped:
+            raise
+        raise KpiError(f"{err} (skipped as the nodes would drop them: "
+                       f"{describe_skipped(skipped)})") from err
+    source = {"recording": str(path), **run.source}
+    if skipped:  # only then: a clean run's kpis.json is unchanged
+        source["skipped_messages"] = skipped
+    return dataclasses.replace(run, source=source)
+
+
+def skipped_messages(series: Mapping[str, Any]) -> dict[str, dict[str, int]]:
+    """``{topic: {cause: count}}`` of the messages the reader skipped (empty topics left out)."""
+    return {topic: dict(s.skipped) for topic, s in series.items() if getattr(s, "skipped", None)}
+
+
+def describe_skipped(skipped: Mapping[str, Mapping[str, int]]) -> str:
+    """``/lpre/state: 2 refused, 1 stamp out of span; ...``."""
+    return "; ".join(f"{topic}: " + ", ".join(f"{n} {cause}" for cause, n in causes.items())
+                     for topic, causes in skipped.items())

@@ -1,9 +1,12 @@
 """CDR decoding of the two message types of the graph, without rclpy.
 
 Plain CDR (encapsulation ``0000`` or ``0001``) of std_msgs/Float64MultiArray
-(`decode_vector`) and rosgraph_msgs/Clock (`decode_clock_ns`), and the
-simulation time a serialized message holds (`message_time_ns`), the time the
-recorder logs it at. Bytes that do not decode raise MessageError.
+(`decode_vector`, and `decode_vector_message` for the contract's `unpack`) and
+rosgraph_msgs/Clock (`decode_clock_ns`), and the simulation time a serialized
+message holds (`message_stamp`, `message_time_ns`), the time the recorder logs
+it at. Bytes that do not decode raise MessageError (a label that is not UTF-8
+too); `message_stamp` never raises: it names why a message has no usable stamp.
+Every length read from the bytes is checked against their size before use.
 """
 
 from __future__ import annotations
@@ -12,11 +15,31 @@ import math
 import struct
 
 import numpy as np
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from lpre_plant.errors import MessageError
-from lpre_plant.recording.layout import CLOCK_TYPE, MAX_LOG_TIME_NS, NS_PER_S, VECTOR_TYPE
+from lpre_plant.recording.layout import (
+    CLOCK_TYPE,
+    MAX_PLAUSIBLE_TIME_NS,
+    MAX_PLAUSIBLE_TIME_S,
+    NS_PER_S,
+    VECTOR_TYPE,
+)
 
-__all__ = ["decode_clock_ns", "decode_vector", "message_time_ns"]
+__all__ = [
+    "STAMP_CAUSES",
+    "decode_clock_ns",
+    "decode_vector",
+    "decode_vector_message",
+    "message_stamp",
+    "message_time_ns",
+    "plausible_ns",
+]
+
+#: Why a message has no usable stamp (`message_stamp`): its bytes do not decode, it holds
+#: no time (an empty vector, another type), its time is NaN or infinite, or its time is
+#: outside 0 <= t <= `MAX_PLAUSIBLE_TIME_S`.
+STAMP_CAUSES = ("undecodable", "no time", "non-finite", "out of span")
 
 
 def _cdr_byte_order(raw: bytes | memoryview, what: str) -> str:
@@ -64,7 +87,14 @@ class _CdrCursor:
         length = self.uint32()
         start = self.take(length)
         text = bytes(self.raw[start : start + length])
-        return text[:-1].decode("utf-8") if text.endswith(b"\x00") else text.decode("utf-8")
+        text = text[:-1] if text.endswith(b"\x00") else text
+        try:
+            return text.decode("utf-8")
+        except UnicodeDecodeError as err:
+            raise MessageError(f"{self.what}: a label is not UTF-8 ({err.reason})") from None
+
+    def skip_string(self) -> None:
+        self.take(self.uint32())
 
     def float64s(self) -> np.ndarray:
         count = self.uint32()
@@ -74,22 +104,52 @@ class _CdrCursor:
         return np.frombuffer(self.raw, dtype=self.order + "f8", count=count, offset=start)
 
 
+def _vector_fields(
+    raw: bytes | memoryview, labels: bool
+) -> tuple[list[tuple[str, int, int]], int, np.ndarray]:
+    """(dims as (label, size, stride), data_offset, data) of a Float64MultiArray.
+
+    Without ``labels`` the labels are skipped (``""``), so a label that is not
+    UTF-8 does not stop the reading of the data.
+    """
+    cursor = _CdrCursor(raw, "Float64MultiArray")
+    dims = []
+    for _ in range(cursor.uint32()):  # each dimension takes >= 12 bytes: bounded by the size
+        label = cursor.string() if labels else ""
+        if not labels:
+            cursor.skip_string()
+        dims.append((label, cursor.uint32(), cursor.uint32()))
+    data_offset = cursor.uint32()
+    data = cursor.float64s().astype(np.float64, copy=True)
+    return dims, data_offset, data
+
+
 def decode_vector(raw: bytes | memoryview) -> tuple[str, np.ndarray]:
     """``(label of dim[0], data)`` of a serialized std_msgs/Float64MultiArray.
 
     ``data`` is a fresh float64 array (``data[0]`` is the simulation time by
     the contract). The label is ``""`` for a message without layout. Raises
-    MessageError for a message too short or not plain CDR.
+    MessageError for a message too short, not plain CDR or with a label that
+    is not UTF-8.
     """
-    cursor = _CdrCursor(raw, "Float64MultiArray")
-    labels = []
-    for _ in range(cursor.uint32()):
-        labels.append(cursor.string())
-        cursor.uint32()  # size
-        cursor.uint32()  # stride
-    cursor.uint32()  # data_offset
-    data = cursor.float64s().astype(np.float64, copy=True)
-    return (labels[0] if labels else ""), data
+    dims, _, data = _vector_fields(raw, labels=True)
+    return (dims[0][0] if dims else ""), data
+
+
+def decode_vector_message(raw: bytes | memoryview) -> Float64MultiArray:
+    """The std_msgs/Float64MultiArray a serialized one holds, layout and all (no rclpy).
+
+    What a node's subscription would hand to `lpre_plant.graph.contract.unpack`,
+    so the readers apply the nodes' own checks. MessageError as `decode_vector`.
+    """
+    dims, data_offset, data = _vector_fields(raw, labels=True)
+    msg = Float64MultiArray()
+    msg.layout.dim = [
+        MultiArrayDimension(label=label, size=size, stride=stride) for label, size, stride in dims
+    ]
+    msg.layout.data_offset = data_offset
+    msg.data = data
+    return msg
 
 
 def decode_clock_ns(raw: bytes | memoryview) -> int:
@@ -100,20 +160,51 @@ def decode_clock_ns(raw: bytes | memoryview) -> int:
     return sec * NS_PER_S + nanosec
 
 
+def plausible_ns(t_s: float) -> int | None:
+    """``t_s`` [s] in ns if it is finite and within the plausible span, else None."""
+    if not math.isfinite(t_s) or not 0.0 <= t_s <= MAX_PLAUSIBLE_TIME_S:
+        return None
+    return min(round(t_s * NS_PER_S), MAX_PLAUSIBLE_TIME_NS)
+
+
+def message_stamp(msgtype: str, raw: bytes | memoryview) -> tuple[int | None, str]:
+    """``(stamp [ns], "")`` of a serialized message, or ``(None, cause)`` (`STAMP_CAUSES`).
+
+    The stamp is ``data[0]`` of a vector (read even when a label is not
+    UTF-8), the value of a Clock; it is usable when finite and within
+    0 <= t <= `MAX_PLAUSIBLE_TIME_S`, so it always fits an int64 of ns.
+    Never raises.
+    """
+    try:
+        if msgtype == CLOCK_TYPE:
+            ns = decode_clock_ns(raw)
+            return (ns, "") if 0 <= ns <= MAX_PLAUSIBLE_TIME_NS else (None, "out of span")
+        if msgtype != VECTOR_TYPE:
+            return None, "no time"
+        _, _, data = _vector_fields(raw, labels=False)
+    except (MessageError, struct.error, ValueError, OverflowError):
+        return None, "undecodable"
+    if data.size == 0:
+        return None, "no time"
+    t_s = float(data[0])
+    if not math.isfinite(t_s):
+        return None, "non-finite"
+    stamp = plausible_ns(t_s)
+    return (stamp, "") if stamp is not None else (None, "out of span")
+
+
 def message_time_ns(msgtype: str, raw: bytes | memoryview) -> int | None:
     """The simulation time a serialized message holds [ns], or None if it holds none.
 
     ``data[0]`` of a vector, the clock value of a Clock. None for another
-    type, an empty vector, a negative or non-finite time; MessageError for
-    bytes that do not decode.
+    type, an empty vector, a non-finite time or one outside the plausible
+    span (`message_stamp`); MessageError for bytes that do not decode.
     """
-    if msgtype == CLOCK_TYPE:
-        ns = decode_clock_ns(raw)
-    elif msgtype == VECTOR_TYPE:
-        _, data = decode_vector(raw)
-        if data.size == 0 or not math.isfinite(data[0]):
-            return None
-        ns = round(float(data[0]) * NS_PER_S)
-    else:
-        return None
-    return ns if 0 <= ns <= MAX_LOG_TIME_NS else None
+    ns, cause = message_stamp(msgtype, raw)
+    if cause == "undecodable":
+        if msgtype == CLOCK_TYPE:
+            decode_clock_ns(raw)
+        else:
+            _vector_fields(raw, labels=False)
+        raise MessageError(f"{msgtype}: the message does not decode")  # not reached
+    return ns

@@ -25,6 +25,8 @@ __all__ = [
     "DEFAULT_CHUNK_SIZE",
     "INFINITE_NS",
     "MAX_LOG_TIME_NS",
+    "MAX_PLAUSIBLE_TIME_NS",
+    "MAX_PLAUSIBLE_TIME_S",
     "MESSAGE_ENCODING",
     "METADATA_KEY",
     "METADATA_NAME",
@@ -54,6 +56,12 @@ INFINITE_NS = 2**63 - 1
 NS_PER_S = 1_000_000_000
 #: The largest log time an MCAP message can carry (a uint64) [ns].
 MAX_LOG_TIME_NS = 2**64 - 1
+#: The plausible span of a stamp: 0 <= t <= this [s] (11.6 days of simulation time, far
+#: beyond any run, far inside int64 ns). The recorder logs a message stamped outside it at
+#: its receive time; the readers and the player skip such a message.
+MAX_PLAUSIBLE_TIME_S = 1.0e6
+#: `MAX_PLAUSIBLE_TIME_S` in ns.
+MAX_PLAUSIBLE_TIME_NS = 10**15
 
 
 def msgtype_for(topic: str) -> str:

@@ -1,5 +1,10 @@
 """Player node: republishes a recording, paced by its simulation time.
 
+A message logged or stamped outside the plausible span (0 <= t <= 1e6 s) is
+skipped and counted (``skipped`` in the ``ready`` event), so one far-future
+stamp cannot make the replay wait for years. A truncated or damaged file is
+refused (exit 1, one line); replay its `scripts/bag_recover.py` copy.
+
 It publishes the recorded (serialized) messages of all or some topics in
 log-time order (ties in file order), each with the QoS its recording says
 the original publishers offered (reliability and durability, so
@@ -62,8 +67,10 @@ from rosgraph_msgs.msg import Clock
 from lpre_plant.errors import ParameterError, RecordingError
 from lpre_plant.graph import contract as itf
 from lpre_plant.graph.node_support import EXIT_OK, declare_run_mode, run_node
+from lpre_plant.recording.cdr import message_stamp
+from lpre_plant.recording.layout import MAX_PLAUSIBLE_TIME_NS, MAX_PLAUSIBLE_TIME_S
 from lpre_plant.recording.qos import OfferedQos
-from lpre_plant.recording.reader import iter_raw, read_info
+from lpre_plant.recording.reader import RawMessage, iter_raw, read_info
 from lpre_plant.recording.recorder_node import (
     StopSignals,
     emit_event,
@@ -197,6 +204,13 @@ def _message_class(msgtype: str) -> type:
         raise RecordingError(f"cannot import the message type {msgtype!r}: {err}") from err
 
 
+def _plausible(message: RawMessage) -> bool:
+    """A message whose log time and stamp are within the plausible span."""
+    if not 0 <= message.log_time_ns <= MAX_PLAUSIBLE_TIME_NS:
+        return False
+    return message_stamp(message.msgtype, message.data)[1] != "out of span"
+
+
 def _clock_message(ns: int) -> Clock:
     return Clock(clock=Time(sec=ns // _NS_PER_S, nanosec=ns % _NS_PER_S))
 
@@ -219,9 +233,17 @@ class Player(Node):
         if self.settings.clock and itf.TOPIC_CLOCK in topics:
             topics.remove(itf.TOPIC_CLOCK)  # /clock comes from the log times instead
         self.topics = tuple(topics)
+        recorded_messages = list(iter_raw(self.settings.input, self.topics))
         self.messages = sorted(
-            iter_raw(self.settings.input, self.topics), key=lambda m: m.log_time_ns
+            (m for m in recorded_messages if _plausible(m)), key=lambda m: m.log_time_ns
         )
+        #: Messages left out: log time or stamp outside 0 <= t <= 1e6 s (no wait for years).
+        self.skipped = len(recorded_messages) - len(self.messages)
+        if self.skipped:
+            self.get_logger().warning(
+                f"skipping {self.skipped} messages stamped or logged outside 0 <= t <= "
+                f"{MAX_PLAUSIBLE_TIME_S:g} s"
+            )
         counts = Counter(m.topic for m in self.messages)
         depth = self.settings.history_depth
         self.publishers_: dict[str, Publisher] = {}
@@ -370,6 +392,7 @@ def _play(node: Player, stop: StopSignals) -> int:
             topics=list(node.topics),
             clock=node.clock_publisher is not None,
             messages=len(node.messages),
+            skipped=node.skipped,
         )
         node.wait_for_subscribers(executor, stopped)
         node.spin_for(executor, node.settings.start_delay_s, stopped)

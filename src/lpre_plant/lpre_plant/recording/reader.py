@@ -3,15 +3,20 @@
 `read_clock`).
 
 Each reads the file in one pass (`lpre_plant.recording.scan.McapScan`) and
-refuses a truncated file (its writer was killed) unless ``allow_truncated``.
-This module imports no rclpy.
+refuses a truncated or damaged file (its writer was killed, a byte changed)
+unless ``allow_truncated``, which reads every readable record. `read_vectors`
+and `read_clock` apply the nodes' own checks (`lpre_plant.graph.contract.unpack`,
+a stamp within 0 <= t <= 1e6 s): a message a node would drop is skipped and
+counted per cause (`VectorSeries.skipped`), never fatal. This module imports no
+rclpy.
 """
 
 from __future__ import annotations
 
 import os
+from collections import Counter
 from collections.abc import Iterable, Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -22,12 +27,19 @@ from mcap.records import Statistics
 
 from lpre_plant.errors import MessageError, RecordingError
 from lpre_plant.graph import contract as itf
-from lpre_plant.recording.cdr import decode_clock_ns, decode_vector
-from lpre_plant.recording.layout import METADATA_KEY, METADATA_NAME, NS_PER_S, VECTOR_TYPE
+from lpre_plant.recording.cdr import decode_clock_ns, decode_vector_message, plausible_ns
+from lpre_plant.recording.layout import (
+    MAX_PLAUSIBLE_TIME_NS,
+    METADATA_KEY,
+    METADATA_NAME,
+    NS_PER_S,
+    VECTOR_TYPE,
+)
 from lpre_plant.recording.qos import OfferedQos, parse_offered_qos
-from lpre_plant.recording.scan import McapScan
+from lpre_plant.recording.scan import Damage, McapScan
 
 __all__ = [
+    "SKIP_CAUSES",
     "BagInfo",
     "ChannelInfo",
     "ClockSeries",
@@ -38,6 +50,12 @@ __all__ = [
     "read_info",
     "read_vectors",
 ]
+
+
+#: Why `read_vectors` and `read_clock` skip a message: its bytes do not decode (a label
+#: that is not UTF-8 too), the contract's `unpack` refuses it (size, labels, layout,
+#: non-finite values), or its stamp or log time is outside 0 <= t <= 1e6 s.
+SKIP_CAUSES = ("undecodable", "refused", "stamp out of span", "log time out of span")
 
 
 @dataclass(frozen=True)
@@ -87,6 +105,8 @@ class BagInfo:
     rosbag2: Mapping[str, Any] | None
     statistics: Statistics | None
     complete: bool
+    damage: tuple[Damage, ...] = ()
+    problem: str = ""
 
 
 def _selected(topics: Iterable[str] | str | None) -> frozenset[str] | None:
@@ -163,7 +183,10 @@ def read_info(path: str | os.PathLike[str], *, allow_truncated: bool = True) -> 
         )
     rosbag2 = None
     if METADATA_KEY in scan.metadata.get(METADATA_NAME, {}):
-        rosbag2 = yaml.safe_load(scan.metadata[METADATA_NAME][METADATA_KEY])
+        try:
+            rosbag2 = yaml.safe_load(scan.metadata[METADATA_NAME][METADATA_KEY])
+        except yaml.YAMLError:
+            rosbag2 = None  # a damaged record: described as absent
     return BagInfo(
         path=scan.path,
         profile=scan.header.profile if scan.header else "",
@@ -176,6 +199,8 @@ def read_info(path: str | os.PathLike[str], *, allow_truncated: bool = True) -> 
         rosbag2=rosbag2,
         statistics=scan.statistics,
         complete=scan.complete,
+        damage=tuple(scan.damage),
+        problem=scan.problem(),
     )
 
 
@@ -186,7 +211,8 @@ class VectorSeries:
     ``t_log`` [s] is the recorded log time; ``t`` [s] is ``data[0]`` of each
     message (the simulation time it holds, equal to ``t_log`` in files of the
     recorder); ``data`` (N, k) holds the vector elements in the order of
-    ``names`` (the label's names after ``t``).
+    ``names`` (the label's names after ``t``). ``skipped`` counts the messages
+    left out per cause (`SKIP_CAUSES`); ``first_skipped`` says why the first was.
     """
 
     topic: str
@@ -194,6 +220,8 @@ class VectorSeries:
     t_log: np.ndarray
     t: np.ndarray
     data: np.ndarray
+    skipped: Mapping[str, int] = field(default_factory=lambda: MappingProxyType({}))
+    first_skipped: str = ""
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -208,17 +236,30 @@ class VectorSeries:
 
 @dataclass(frozen=True)
 class ClockSeries:
-    """The recorded /clock: log time and clock value per message [s]."""
+    """The recorded /clock: log time and clock value per message [s]; ``skipped``
+    counts the messages left out (undecodable, or a time out of the plausible span)."""
 
     t_log: np.ndarray
     t: np.ndarray
+    skipped: int = 0
 
 
-def _names_from_label(label: str, topic: str) -> tuple[str, ...]:
+def _names_from_label(label: str) -> tuple[str, ...] | None:
     parts = tuple(label.split(",")) if label else ()
-    if not parts or parts[0] != "t":
-        raise RecordingError(f"{topic} has the label {label!r}; expected 't,<names>'")
-    return parts[1:]
+    return parts[1:] if parts and parts[0] == "t" else None
+
+
+@dataclass
+class _TopicRows:
+    """The decodable messages of one topic, before the contract's checks."""
+
+    messages: list[tuple[int, Any]] = field(default_factory=list)
+    skipped: dict[str, int] = field(default_factory=dict)
+    first_skipped: str = ""
+
+    def skip(self, cause: str, why: str) -> None:
+        self.skipped[cause] = self.skipped.get(cause, 0) + 1
+        self.first_skipped = self.first_skipped or why
 
 
 def read_vectors(
@@ -230,32 +271,29 @@ def read_vectors(
 ) -> dict[str, VectorSeries]:
     """Every Float64MultiArray topic of ``topics`` (all if None) as a `VectorSeries`.
 
-    The names come from each message's label; with ``check_contract`` a topic
-    of the contract whose names differ from `lpre_plant.graph.contract` is an
-    error, as is a topic whose label or size changes, a requested topic that
-    is missing or of another type, and a truncated file unless
-    ``allow_truncated``.
+    Each message goes through the nodes' check, `lpre_plant.graph.contract.unpack`,
+    against the contract's names for a topic of the contract (with
+    ``check_contract``), else against the label most of the topic's messages
+    carry; a message it refuses, one that does not decode and one whose stamp
+    or log time is outside 0 <= t <= 1e6 s is skipped and counted
+    (`VectorSeries.skipped`). Errors: a requested topic that is missing or of
+    another type, and a truncated or damaged file unless ``allow_truncated``.
     """
     scan = McapScan(Path(path))
     wanted = _selected(topics)
-    rows: dict[str, list[tuple[int, np.ndarray]]] = {}
-    labels: dict[str, str] = {}
+    rows: dict[str, _TopicRows] = {}
     for channel, message in scan.messages(allow_truncated):
         topic = channel.topic
         if (wanted is not None and topic not in wanted) or scan.msgtype(channel) != VECTOR_TYPE:
             continue
-        series = rows.setdefault(topic, [])
+        entry = rows.setdefault(topic, _TopicRows())
+        if not 0 <= message.log_time <= MAX_PLAUSIBLE_TIME_NS:
+            entry.skip("log time out of span", f"log time {message.log_time} ns")
+            continue
         try:
-            label, data = decode_vector(message.data)
+            entry.messages.append((message.log_time, decode_vector_message(message.data)))
         except MessageError as err:
-            raise RecordingError(f"{topic}: message {len(series)}: {err}") from err
-        first = labels.setdefault(topic, label)
-        if label != first or (series and data.size != series[0][1].size):
-            raise RecordingError(
-                f"{topic}: message {len(series)} has label {label!r} and {data.size} "
-                f"values; the first had {first!r} and {series[0][1].size}"
-            )
-        series.append((message.log_time, data))
+            entry.skip("undecodable", str(err))
     _check_topics(scan, wanted)
     types = {channel.topic: scan.msgtype(channel) for channel in scan.channels.values()}
     if wanted is None:
@@ -264,34 +302,60 @@ def read_vectors(
     if wrong:
         raise RecordingError(f"not {VECTOR_TYPE} topics: {wrong}")
     return {
-        topic: _series(topic, rows.get(topic, []), labels.get(topic), check_contract)
+        topic: _series(topic, rows.get(topic, _TopicRows()), check_contract)
         for topic in sorted(wanted)
     }
 
 
-def _series(
-    topic: str, rows: list[tuple[int, np.ndarray]], label: str | None, check_contract: bool
-) -> VectorSeries:
+def _expected_names(topic: str, entry: _TopicRows, check_contract: bool) -> tuple[str, ...]:
     contract = itf.VECTOR_TOPICS.get(topic)
-    if label is None:
-        names = contract.names if contract else ()
-    else:
-        names = _names_from_label(label, topic)
-    if check_contract and contract is not None and names != contract.names:
-        raise RecordingError(
-            f"{topic}: recorded element names {names} differ from the contract's {contract.names}"
-        )
-    rows = sorted(rows, key=lambda row: row[0])  # stable: ties keep arrival order
-    t_log = np.array([row[0] for row in rows], dtype=np.int64) / NS_PER_S
-    stacked = np.array([row[1] for row in rows]).reshape(len(rows), 1 + len(names))
-    return VectorSeries(topic, names, t_log, stacked[:, 0].copy(), stacked[:, 1:].copy())
+    if check_contract and contract is not None:
+        return contract.names
+    labels = Counter(msg.layout.dim[0].label for _, msg in entry.messages if msg.layout.dim)
+    for label, _ in labels.most_common():
+        names = _names_from_label(label)
+        if names:
+            return names
+    return contract.names if contract is not None else ()
+
+
+def _series(topic: str, entry: _TopicRows, check_contract: bool) -> VectorSeries:
+    names = _expected_names(topic, entry, check_contract)
+    kept: list[tuple[int, float, np.ndarray]] = []
+    for log_time, msg in entry.messages:
+        try:
+            t, values = itf.unpack(msg, names, topic=topic)
+        except MessageError as err:
+            entry.skip("refused", str(err))
+            continue
+        if plausible_ns(t) is None:
+            entry.skip("stamp out of span", f"stamp {t!r} s on {topic}")
+            continue
+        kept.append((log_time, t, values))
+    kept.sort(key=lambda row: row[0])  # stable: ties keep arrival order
+    t_log = np.array([row[0] for row in kept], dtype=np.int64) / NS_PER_S
+    stamps = np.array([row[1] for row in kept], dtype=np.float64)
+    data = np.array([row[2] for row in kept], dtype=np.float64).reshape(len(kept), len(names))
+    return VectorSeries(topic, names, t_log, stamps, data, MappingProxyType(dict(entry.skipped)),
+                        entry.first_skipped)
 
 
 def read_clock(path: str | os.PathLike[str], *, allow_truncated: bool = False) -> ClockSeries:
-    """The recorded /clock in log-time order [s]."""
-    pairs = sorted(
-        (msg.log_time_ns, decode_clock_ns(msg.data))
-        for msg in iter_raw(path, itf.TOPIC_CLOCK, allow_truncated=allow_truncated)
-    )
+    """The recorded /clock in log-time order [s], without the messages that do not
+    decode or whose time or log time is outside 0 <= t <= 1e6 s (counted)."""
+    pairs = []
+    skipped = 0
+    for msg in iter_raw(path, itf.TOPIC_CLOCK, allow_truncated=allow_truncated):
+        try:
+            clock_ns = decode_clock_ns(msg.data)
+        except MessageError:
+            skipped += 1
+            continue
+        if not (0 <= clock_ns <= MAX_PLAUSIBLE_TIME_NS and 0 <= msg.log_time_ns
+                <= MAX_PLAUSIBLE_TIME_NS):
+            skipped += 1
+            continue
+        pairs.append((msg.log_time_ns, clock_ns))
+    pairs.sort()
     array = np.array(pairs, dtype=np.int64).reshape(len(pairs), 2) / NS_PER_S
-    return ClockSeries(t_log=array[:, 0].copy(), t=array[:, 1].copy())
+    return ClockSeries(t_log=array[:, 0].copy(), t=array[:, 1].copy(), skipped=skipped)

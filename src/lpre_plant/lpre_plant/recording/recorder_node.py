@@ -4,8 +4,12 @@ It subscribes raw (serialized CDR, no deserialization) to /clock and the
 /lpre/* topics with the publishers' reliability and durability (the latched
 /lpre/reference transient-local) and a deep keep-last history, so lockstep
 bursts lose nothing. Each message is logged at the simulation time it holds
-(``data[0]`` of a vector, the value of a /clock message; the last known
-simulation time for a message that holds none). A topic's channel is created
+(``data[0]`` of a vector, the value of a /clock message). A message whatever it
+holds is recorded: one without a usable stamp (undecodable, empty, NaN or
+infinite, outside 0 <= t <= 1e6 s) is logged at its receive time (the newest
+/clock, else the last log time) and counted per topic and cause; the counts are
+in the final log line, the ``closed`` event and the file's ``lpre_recorder``
+metadata record (`FALLBACKS_KEY`). A topic's channel is created
 at its first message, with the QoS its publishers offer and their type hash
 (as rosbag2 does). The current chunk goes to disk every ``flush_period_s`` of
 wall time, so a recorder killed with SIGKILL leaves a file readable up to the
@@ -61,11 +65,11 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from lpre_plant import __version__
-from lpre_plant.errors import MessageError, ParameterError, RecordingError
+from lpre_plant.errors import ParameterError, RecordingError
 from lpre_plant.graph import contract as itf
 from lpre_plant.graph.input_pump import InputPump, spin_until_quiet
 from lpre_plant.graph.node_support import EXIT_FAILED, EXIT_OK, declare_run_mode, run_node
-from lpre_plant.recording.cdr import message_time_ns
+from lpre_plant.recording.cdr import message_stamp
 from lpre_plant.recording.layout import (
     CLOCK_TYPE,
     DEFAULT_CHUNK_SIZE,
@@ -78,9 +82,12 @@ from lpre_plant.recording.writer import BagSummary, BagWriter
 
 __all__ = [
     "DEFAULT_TOPICS",
+    "FALLBACKS_KEY",
+    "RECORDER_METADATA",
     "Recorder",
     "RecorderSettings",
     "StopSignals",
+    "describe_fallbacks",
     "emit_event",
     "main",
     "offered_qos",
@@ -92,6 +99,10 @@ __all__ = [
 #: /clock and every vector topic of the contract.
 DEFAULT_TOPICS: tuple[str, ...] = (itf.TOPIC_CLOCK, *itf.VECTOR_TOPICS)
 _MESSAGE_CLASSES = {CLOCK_TYPE: Clock, VECTOR_TYPE: Float64MultiArray}
+#: The MCAP metadata record the recorder writes at close, and its key holding the log-time
+#: fallbacks as JSON ``{topic: {cause: count}}`` (causes: `lpre_plant.recording.cdr.STAMP_CAUSES`).
+RECORDER_METADATA = "lpre_recorder"
+FALLBACKS_KEY = "log_time_fallbacks"
 # After a stop is asked for: keep taking messages until none came for this long.
 _DRAIN_QUIET_S = 0.3
 _DRAIN_MAX_S = 2.0
@@ -197,9 +208,10 @@ class Recorder(Node):
             custom_data={"lpre_log_time": "simulation time", "lpre_recorder": __version__},
         )
         self.received: dict[str, int] = dict.fromkeys(self.settings.topics, 0)
-        #: Messages logged at the last known simulation time (they held none).
-        self.time_fallbacks = 0
-        self.last_sim_ns = 0
+        #: Messages logged at their receive time, per topic and cause (no usable stamp).
+        self.fallbacks: dict[str, dict[str, int]] = {}
+        self.clock_ns: int | None = None  # the newest usable /clock
+        self.last_log_ns = 0
         for topic in self.settings.topics:
             msgtype = msgtype_for(topic)
             self.create_subscription(
@@ -239,18 +251,30 @@ class Recorder(Node):
         except RecordingError as err:  # each of its checks is of one parameter
             raise ParameterError(str(err)) from err
 
+    @property
+    def time_fallbacks(self) -> int:
+        """How many messages were logged at their receive time."""
+        return sum(sum(causes.values()) for causes in self.fallbacks.values())
+
     def on_message(self, topic: str, msgtype: str, raw: bytes) -> None:
-        """Log one serialized message at the simulation time it holds."""
-        try:
-            log_ns = message_time_ns(msgtype, raw)
-        except MessageError as err:
-            self.get_logger().warning(f"{topic}: message holds no readable time ({err})")
-            log_ns = None
+        """Log one serialized message at the simulation time it holds, or at its receive time.
+
+        The receive time is the newest /clock, else the last log time: it is
+        always a time the writer takes, so no message stops the recording.
+        """
+        log_ns, cause = message_stamp(msgtype, raw)
         if log_ns is None:
-            self.time_fallbacks += 1
-            log_ns = self.last_sim_ns
-        else:
-            self.last_sim_ns = max(self.last_sim_ns, log_ns)
+            causes = self.fallbacks.setdefault(topic, {})
+            if cause not in causes:  # once per topic and cause
+                self.get_logger().warning(
+                    f"{topic}: message without a usable stamp ({cause}); "
+                    f"logged at its receive time, counted"
+                )
+            causes[cause] = causes.get(cause, 0) + 1
+            log_ns = self.clock_ns if self.clock_ns is not None else self.last_log_ns
+        elif msgtype == CLOCK_TYPE:
+            self.clock_ns = log_ns if self.clock_ns is None else max(self.clock_ns, log_ns)
+        self.last_log_ns = log_ns
         if not self._writer.has_topic(topic):
             self._add_topic(topic, msgtype)
         self._writer.write(topic, log_ns, raw)
@@ -281,12 +305,25 @@ class Recorder(Node):
         """Finalise the recording (metadata record, summary); idempotent."""
         if self._writer.closed:
             return self._writer.close()
+        self._writer.add_metadata(
+            RECORDER_METADATA,
+            {"version": __version__, FALLBACKS_KEY: json.dumps(self.fallbacks, sort_keys=True)},
+        )
         summary = self._writer.close()
         self.get_logger().info(
             f"wrote {summary.message_count} messages to {summary.path} "
-            f"({self.time_fallbacks} logged at the last known simulation time)"
+            f"({self.time_fallbacks} logged at their receive time"
+            f"{': ' + describe_fallbacks(self.fallbacks) if self.fallbacks else ''})"
         )
         return summary
+
+
+def describe_fallbacks(fallbacks: Mapping[str, Mapping[str, int]]) -> str:
+    """``/lpre/state: 2 out of span, 1 non-finite; ...`` of ``{topic: {cause: count}}``."""
+    return "; ".join(
+        f"{topic}: " + ", ".join(f"{n} {cause}" for cause, n in sorted(causes.items()))
+        for topic, causes in sorted(fallbacks.items())
+    )
 
 
 def emit_event(event: str, **fields: object) -> None:
@@ -345,6 +382,7 @@ def _record(node: Recorder, stop: StopSignals) -> int:
             counts=dict(summary.counts),
             received=node.received,
             time_fallbacks=node.time_fallbacks,
+            fallbacks=node.fallbacks,
         )
     finally:
         executor.shutdown()

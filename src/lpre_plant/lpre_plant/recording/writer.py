@@ -191,6 +191,14 @@ class BagWriter:
         if self._end_ns is None or log_time_ns > self._end_ns:
             self._end_ns = log_time_ns
 
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """Append an MCAP metadata record ``name`` (string to string); ``rosbag2`` is the
+        writer's own, written at close."""
+        self._check_open()
+        if name == METADATA_NAME:
+            raise RecordingError(f"the metadata record {METADATA_NAME!r} is written at close")
+        self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+
     def flush(self) -> None:
         """End the current chunk and push everything written so far to the file."""
         self._check_open()
