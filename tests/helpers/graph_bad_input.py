@@ -36,7 +36,7 @@ def main() -> None:
     pub.publish(raw(label, [1.5, 1.0, 1.0, 1.0, 1.0]))  # wrong size
     pub.publish(raw("t,a,b,c,d,e", [1.5, 1.0, 1.0, 1.0, 1.0, 1.0]))  # wrong labels
     pub.publish(raw(label, [1.5, 1.0, float("nan"), 1.0, 1.0, 1.0]))  # NaN
-    publish_vector(pub, 1.51, np.ones(5), itf.TOPIC_SECTIONS_CMD)  # good
+    publish_vector(pub, 1.5, np.ones(5), itf.TOPIC_SECTIONS_CMD)  # good: the first instant
     t0 = time.monotonic()
     while time.monotonic() - t0 < 3.0:
         rclpy.spin_once(node, timeout_sec=0.05)

@@ -21,8 +21,10 @@ from rosgraph_msgs.msg import Clock
 from lpre_plant.graph import contract as itf
 from lpre_plant.graph.node_support import VectorInput, publish_vector, vector_publisher
 from lpre_plant.model.run_config import RunConfig, servo_at_start
+from lpre_plant.model.valves import VALVE_SPECS
 
 CFG = RunConfig()
+ALPHA_MAX = np.array([s.alpha_max_rad for s in VALVE_SPECS])
 
 
 def wait_subscribers(node, pub, n=1, timeout=20.0) -> None:
@@ -45,7 +47,8 @@ def drive_actuator(node, out: list) -> None:
     wait_subscribers(node, pub_state)
     wait_subscribers(node, pub_cmd)
     _, cmd0 = servo_at_start(CFG)
-    step = cmd0 + np.array([0.02, 0.02, 0.6, 0.6, 0.02])  # small steps and big ones
+    # small steps and big ones, within the valve travel (the actuator drops commands beyond)
+    step = np.minimum(cmd0 + np.array([0.02, 0.02, 0.6, 0.6, 0.02]), ALPHA_MAX)
     for k in range(400):
         t = CFG.tick_time(k)
         if CFG.is_control_tick(k):

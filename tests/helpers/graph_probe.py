@@ -35,9 +35,11 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=120.0)
     ap.add_argument("--stop-after-commands", type=int, default=0,
                     help="stop once this many section commands came in")
+    ap.add_argument("--name", default="graph_probe",
+                    help="node name (lpre_preproc: its reference is the owner's in a keyed graph)")
     args = ap.parse_args()
     rclpy.init()
-    node = rclpy.create_node("graph_probe")
+    node = rclpy.create_node(args.name)
     got: dict[str, list] = {t: [] for t in TOPICS}
     for topic in TOPICS:
         VectorInput(node, topic, lambda t, v, topic=topic: got[topic].append([t, *v.tolist()]))

@@ -32,8 +32,10 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
 from lpre_controller.errors import ControllerError
-from lpre_controller.registry import build_controller, load_tuning, settings_class
+from lpre_controller.registry import ControllerKind, build_controller, load_tuning, settings_class
+from lpre_plant.errors import ParameterError
 from lpre_plant.graph import contract as itf
+from lpre_plant.graph.admission import NonDecreasing, TickSequence
 from lpre_plant.graph.node_support import (
     EXIT_OK,
     ClockWatchdog,
@@ -72,8 +74,11 @@ class ControllerNode(Node):
         self.config = declare_run_config(self)
         self.kind = str(self.declare_parameter("controller", "mpc").value)
         self.mode = declare_run_mode(self)
-        self.watchdog = ClockWatchdog(
-            self, float(self.declare_parameter("clock_timeout_s", 1.0).value))
+        timeout = float(self.declare_parameter("clock_timeout_s", 1.0).value)
+        if not (np.isfinite(timeout) and timeout > 0.0):
+            raise ParameterError(f"clock_timeout_s must be a positive number of seconds, "
+                                 f"got {timeout!r}")
+        self.watchdog = ClockWatchdog(self, timeout)
         defaults = settings_class(self.kind).from_dict(load_tuning(self.kind))
         values = {}
         for f in dataclasses.fields(defaults):
@@ -82,6 +87,10 @@ class ControllerNode(Node):
                 continue
             values[f.name] = self.declare_parameter(
                 f"{self.kind}.{f.name}", _param_value(default)).value
+        dt = values.get("dt_s")
+        if dt is not None and abs(float(dt) - self.config.control_period_s) > 1e-12:
+            raise ParameterError(f"{self.kind}.dt_s = {dt} must equal the run's "
+                                 f"control_period_s = {self.config.control_period_s}")
         self.controller = build_controller(self.kind, values)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.u_prev = initial_command_sections(self.config)
@@ -89,13 +98,30 @@ class ControllerNode(Node):
         self.pub_status = vector_publisher(self, itf.TOPIC_CONTROLLER_STATUS)
         self.references_refused = 0
         self.scaling = engine_scaling(build_engine())
-        self.reference_in = VectorInput(self, itf.TOPIC_REFERENCE, self.on_reference)
+        # references: never going back, at most 1 s after the newest state taken
+        self.reference_in = VectorInput(self, itf.TOPIC_REFERENCE, self.on_reference,
+                                        rule=NonDecreasing(self._now, t_max=self.config.t_end_s))
         self.state_in: VectorInput | None = None
         self.ready: WhenMatched | None = None
         self.extra = declare_extra_subscribers(self)
         self.deadline_misses = 0
         self.steps = 0
         self.next_instant = 0  # realtime: index of the next control instant
+
+    def _now(self) -> float | None:
+        return None if self.state_in is None else self.state_in.t
+
+    def allowed_undeclared(self, name: str) -> bool:
+        """The other controllers' tuning in the same params file (their own fields only)."""
+        kind, _, field = name.partition(".")
+        if kind == self.kind or kind not in {k.value for k in ControllerKind}:
+            return False
+        return field in {f.name for f in dataclasses.fields(settings_class(kind))}
+
+    def _state_rule(self) -> TickSequence:
+        cfg = self.config  # lockstep: every tick once, in order; realtime: any in the span
+        return TickSequence(cfg.t_start_s, cfg.tick_s, cfg.t_end_s,
+                            lockstep=self.mode == RunMode.LOCKSTEP)
 
     def on_set_parameters(self, params) -> SetParametersResult:
         for p in params:
@@ -125,9 +151,11 @@ class ControllerNode(Node):
 
     def on_conversion_listening(self) -> None:
         if self.mode == RunMode.LOCKSTEP:  # every state, each control tick answered
-            self.state_in = VectorInput(self, itf.TOPIC_STATE, self.on_state)
+            self.state_in = VectorInput(self, itf.TOPIC_STATE, self.on_state,
+                                        rule=self._state_rule())
         else:  # sample() takes the newest state each 10 ms; a backlog would only age it
-            self.state_in = VectorInput(self, itf.TOPIC_STATE, latest_only=True)
+            self.state_in = VectorInput(self, itf.TOPIC_STATE, latest_only=True,
+                                        rule=self._state_rule())
 
     def on_state(self, t: float, x) -> None:
         if self.config.is_control_tick(self.config.tick_index(t)):
@@ -193,8 +221,8 @@ def _report(node: ControllerNode) -> None:
     print(f"[lpre_controller] stopping after {node.steps} steps: "
           f"{node.deadline_misses} deadline miss(es), "
           f"{node.references_refused} reference(s) refused, "
-          f"{node.reference_in.rejected} malformed reference(s) and "
-          f"{node.state_in.rejected if node.state_in else 0} malformed state(s) dropped",
+          f"{node.reference_in.rejected} reference(s) and "
+          f"{node.state_in.rejected if node.state_in else 0} state(s) dropped",
           flush=True)
 
 

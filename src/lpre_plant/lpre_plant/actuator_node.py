@@ -20,6 +20,7 @@ import sys
 from rclpy.node import Node
 
 from lpre_plant.graph import contract as itf
+from lpre_plant.graph.admission import TickSequence
 from lpre_plant.graph.node_support import (
     EXIT_OK,
     ClockWatchdog,
@@ -53,11 +54,17 @@ class ActuatorNode(Node):
         extra = declare_extra_subscribers(self)
         self.ready = WhenMatched(self, [(self.pub, 1 + extra)], self.on_plant_listening)
         if self.mode == RunMode.REALTIME:  # lockstep needs no state: the commands drive it
-            self.state_in = VectorInput(self, itf.TOPIC_STATE, self.on_state)
+            self.state_in = VectorInput(self, itf.TOPIC_STATE, self.on_state, rule=TickSequence(
+                self.config.t_start_s, self.config.tick_s, self.config.t_end_s,
+                lockstep=False))
         self.ticks = 0
 
     def on_plant_listening(self) -> None:
-        self.cmd_in = VectorInput(self, itf.TOPIC_ANGLES_CMD, self.on_command)
+        # lockstep: one command per control instant, in order; realtime: any in the span
+        cfg = self.config
+        self.cmd_in = VectorInput(self, itf.TOPIC_ANGLES_CMD, self.on_command, rule=TickSequence(
+            cfg.t_start_s, cfg.control_period_s, cfg.t_end_s,
+            lockstep=self.mode == RunMode.LOCKSTEP))
 
     def on_command(self, t: float, alpha_cmd) -> None:
         self.cmd = alpha_cmd

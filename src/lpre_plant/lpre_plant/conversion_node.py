@@ -1,9 +1,12 @@
 """Conversion node: valve sections to angle commands (the inverse characteristics).
 
 /lpre/valve_sections_cmd in, /lpre/valve_angles_cmd out with the same stamp.
-Sections outside [0, u_max] are saturated, logged and counted. Parameters:
-`clock_timeout_s`, `extra_subscribers`, and the graph's `mode` (lockstep |
-realtime: checked as in every node, both convert alike).
+Sections slightly outside [0, u_max] are saturated, logged and counted; further out
+(admission.SECTION_SLACK) they are dropped. Parameters: `clock_timeout_s`,
+`extra_subscribers`, the graph's run parameters (seed, t_start_s, t_end_s, tick_s,
+control_period_s, start_sections: the control instants its input is expected at) and
+`mode` (lockstep: one command per control instant, in order; realtime: any stamp in
+the run's span).
 
 Run: python -m lpre_plant.conversion_node
 """
@@ -16,18 +19,21 @@ import numpy as np
 from rclpy.node import Node
 
 from lpre_plant.graph import contract as itf
+from lpre_plant.graph.admission import TickSequence
 from lpre_plant.graph.node_support import (
     EXIT_OK,
     ClockWatchdog,
     VectorInput,
     WhenMatched,
     declare_extra_subscribers,
+    declare_run_config,
     declare_run_mode,
     publish_vector,
     run_node,
     spin_until,
     vector_publisher,
 )
+from lpre_plant.model.run_config import RunMode
 from lpre_plant.model.valves import angles_from_sections, section_max
 
 __all__ = ["ConversionNode", "main"]
@@ -38,7 +44,8 @@ class ConversionNode(Node):
 
     def __init__(self) -> None:
         super().__init__("lpre_conversion", start_parameter_services=False)
-        declare_run_mode(self)  # checked as in every node; both modes convert alike
+        self.config = declare_run_config(self)  # the control instants its input comes at
+        self.mode = declare_run_mode(self)
         self.watchdog = ClockWatchdog(
             self, float(self.declare_parameter("clock_timeout_s", 1.0).value))
         self.pub = vector_publisher(self, itf.TOPIC_ANGLES_CMD)
@@ -48,7 +55,11 @@ class ConversionNode(Node):
         self.ready = WhenMatched(self, [(self.pub, 1 + extra)], self.on_actuator_listening)
 
     def on_actuator_listening(self) -> None:
-        self.sections_in = VectorInput(self, itf.TOPIC_SECTIONS_CMD, self.on_sections)
+        cfg = self.config  # lockstep: one command per control instant, in order
+        self.sections_in = VectorInput(
+            self, itf.TOPIC_SECTIONS_CMD, self.on_sections, rule=TickSequence(
+                cfg.t_start_s, cfg.control_period_s, cfg.t_end_s,
+                lockstep=self.mode == RunMode.LOCKSTEP))
 
     def on_sections(self, t: float, u) -> None:
         u_max = section_max()

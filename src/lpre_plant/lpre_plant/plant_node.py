@@ -24,6 +24,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from lpre_plant.graph import contract as itf
+from lpre_plant.graph.admission import TickSequence
 from lpre_plant.graph.input_pump import InputPump
 from lpre_plant.graph.node_support import (
     EXIT_INTERRUPTED,
@@ -67,7 +68,10 @@ class PlantNode(Node):
         self.pub_outputs = vector_publisher(self, itf.TOPIC_OUTPUTS)
         self.angles: dict[int, object] = {}
         self.latest_angles = servo.alpha.copy()  # realtime: held until the actuator speaks
-        self.angles_in = VectorInput(self, itf.TOPIC_ANGLES, self.on_angles)
+        # lockstep: the angles of tick 0, 1, 2, ... each once; realtime: any in the span
+        self.angles_in = VectorInput(self, itf.TOPIC_ANGLES, self.on_angles, rule=TickSequence(
+            self.config.t_start_s, self.config.tick_s, self.config.t_end_s,
+            lockstep=self.mode == RunMode.LOCKSTEP))
         self.executor_ = SingleThreadedExecutor()
         self.executor_.add_node(self)
         self.pump = InputPump(self, self.executor_, {itf.TOPIC_ANGLES})
@@ -153,7 +157,7 @@ class PlantNode(Node):
         wall = time.monotonic() - wall0
         log.info(f"done: {cfg.t_end_s - cfg.t_start_s:.3f} s simulated in {wall:.3f} s wall "
                  f"(real-time factor {(cfg.t_end_s - cfg.t_start_s) / wall:.2f}); "
-                 f"{self.angles_in.rejected} malformed angle message(s) dropped")
+                 f"{self.angles_in.rejected} angle message(s) dropped")
         log.info(f"time split: plant integration {self.t_step:.3f} s, publishing "
                  f"{self.t_publish:.3f} s, waiting for the rest of the graph {self.t_wait:.3f} s")
         self._spin_until(lambda: False, 0.2)  # let the last messages go out

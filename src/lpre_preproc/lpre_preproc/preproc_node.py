@@ -24,6 +24,7 @@ from rclpy.parameter import Parameter
 
 from lpre_plant.errors import ParameterError
 from lpre_plant.graph import contract as itf
+from lpre_plant.graph.admission import NonDecreasing
 from lpre_plant.graph.input_pump import LatestClock
 from lpre_plant.graph.node_support import (
     EXIT_OK,
@@ -101,7 +102,9 @@ class PreprocNode(Node):
         self.pub = vector_publisher(self, itf.TOPIC_REFERENCE)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.add_post_set_parameters_callback(self.on_parameters_set)
-        self.setpoint_in = VectorInput(self, itf.TOPIC_SETPOINT, self.on_setpoint)
+        # setpoints never going back, at most 1 s after the newest /clock
+        self.setpoint_in = VectorInput(self, itf.TOPIC_SETPOINT, self.on_setpoint,
+                                       rule=NonDecreasing(self.sim_clock.now_s))
         self._publish()
 
     def on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:

@@ -14,7 +14,7 @@ import pytest
 from lpre_controller.bench.closed_loop import run_closed_loop
 from lpre_controller.registry import build_controller
 from lpre_plant.model.run_config import RunConfig
-from rosproc import HELPERS
+from rosproc import HELPERS, stop
 
 pytestmark = pytest.mark.ros
 
@@ -116,8 +116,14 @@ def test_nodes_drop_malformed_messages_and_keep_running(ros_processes, ros_env, 
     assert got["answers"] == 1  # only the good message was converted
     assert conv.returncode is None  # still running
     time.sleep(0.3)
+    # logged once per cause (malformed: size and labels; non-finite), all counted
     errors = [s for s in conv.stderr_lines + conv.stdout_lines if "dropped a message" in s]
-    assert len(errors) == 3, conv.transcript()
+    assert len(errors) == 2, conv.transcript()
+    assert stop(conv) == 0
+    final = conv.stdout_lines[-1]
+    assert final.startswith("[lpre_conversion] dropped 3 message(s) "), conv.transcript()
+    assert json.loads(final.split(" message(s) ", 1)[1]) == {
+        "/lpre/valve_sections_cmd": {"malformed": 2, "non-finite": 1}}
 
 
 @pytest.mark.slow
@@ -133,7 +139,8 @@ def test_actuator_follows_a_step_as_a_rate_limited_second_order_servo(
     assert got.shape == (400, 6)
     # the same servo stepped in process gives the same angles (second order, limits)
     servo, cmd0 = servo_at_start(RunConfig())
-    step = cmd0 + np.array([0.02, 0.02, 0.6, 0.6, 0.02])
+    step = np.minimum(cmd0 + np.array([0.02, 0.02, 0.6, 0.6, 0.02]),  # as graph_drive sends
+                      ServoParameters().alpha_max_rad)
     ref = np.array([ValveServo.step(servo, step, 1e-3) for _ in range(400)])
     assert np.max(np.abs(got[:, 1:] - ref)) < 1e-12
     rate = np.abs(np.diff(got[:, 1:], axis=0)) / 1e-3
@@ -174,3 +181,46 @@ def test_plant_outputs_respond_to_the_valve_angles(ros_processes, ros_env, tmp_p
     # opening the GG fuel valve: more GG power, higher p_CC, lower MR_GG
     assert finals[1][0] > finals[0][0] + 1.0  # p_CC_bar
     assert finals[1][3] < finals[0][3]  # MR_GG
+
+
+@pytest.mark.slow
+def test_a_keyed_graph_drops_every_hostile_message_and_runs_the_clean_run(
+        ros_processes, ros_env, tmp_path, in_process_runs):
+    """Hostile publishers on /lpre/state and /lpre/valve_angles (false future ticks,
+    duplicates, the past, forged codes, wrong size and labels, NaN/Inf, 1e300 and 1e10
+    stamps): with the run's key the nodes drop and count them all, and the run is the
+    clean in-process run to 1e-9."""
+    from lpre_plant.graph.authentication import RUN_KEY_ENV, new_run_key
+
+    env = {**ros_env, RUN_KEY_ENV: new_run_key()}
+    probe_out = tmp_path / "probe.json"
+    probe = ros_processes([HELPERS / "graph_probe.py", probe_out, "--name", "lpre_preproc",
+                           "--reference", *["1.0"] * 17], env)
+    probe.wait_for_line(lambda s: "probe ready" in s, 30)
+    # one batch of ten every 20 ms: a flood would also crowd the probe's own queue
+    hostile = [ros_processes([HELPERS / "graph_hostile.py", topic, "--period-s", "0.02"], env)
+               for topic in ("/lpre/state", "/lpre/valve_angles")]
+    for h in hostile:
+        h.wait_for_line(lambda s: "intruder ready" in s, 30)
+    run = dict(seed=-1, t_end_s=T_END)
+    ctrl = ros_processes(["-m", "lpre_controller.controller_node",
+                          *params(controller="mpc", extra_subscribers=1, **run)], env)
+    ros_processes(["-m", "lpre_plant.conversion_node", *params(extra_subscribers=1)], env)
+    ros_processes(["-m", "lpre_plant.actuator_node", *params(extra_subscribers=1, **run)], env)
+    plant = ros_processes(["-m", "lpre_plant.plant_node",
+                           *params(ready_state_subscribers=2, **run)], env)
+    assert wait_exit(plant, 180) == 0, plant.transcript()
+    assert wait_exit(probe, 20) == 0
+    assert json.loads(probe_out.read_text())["/lpre/state"], (
+        probe.transcript() + plant.transcript() + ctrl.transcript())
+    check_equal(probe_out, in_process_runs[-1])
+    for h in hostile:
+        stop(h)
+    assert stop(ctrl) == 0
+    drops = json.loads(ctrl.stdout_lines[-1].split(" message(s) ", 1)[1])
+    state = drops["/lpre/state"]
+    assert state.get("unsigned", 0) > 0 and state.get("bad code", 0) > 0, ctrl.transcript()
+    assert state.get("malformed", 0) > 0 and state.get("non-finite", 0) > 0
+    plant_final = plant.stdout_lines[-1]
+    angles = json.loads(plant_final.split(" message(s) ", 1)[1])["/lpre/valve_angles"]
+    assert angles.get("unsigned", 0) > 0 and angles.get("bad code", 0) > 0, plant.transcript()

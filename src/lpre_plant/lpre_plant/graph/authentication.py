@@ -11,13 +11,20 @@ the key (a second graph on the same domain, a stray script) cannot make a code t
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import os
 import secrets
+import struct
 from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
 
 from lpre_plant.errors import ParameterError
 
-__all__ = ["RUN_KEY_ENV", "RUN_KEY_BYTES", "new_run_key", "run_key_from_env"]
+__all__ = ["RUN_KEY_ENV", "RUN_KEY_BYTES", "new_run_key", "run_key_from_env", "MAC_PREFIX",
+           "MAC_BYTES", "message_code", "mac_label", "parse_mac_label", "sign", "verify"]
 
 #: Environment variable that carries the run's key (hex) to the nodes of one graph.
 RUN_KEY_ENV = "LPRE_RUN_KEY"
@@ -47,3 +54,68 @@ def run_key_from_env(env: Mapping[str, str] | None = None) -> bytes | None:
         raise ParameterError(f"environment variable {RUN_KEY_ENV} must be "
                              f"{2 * RUN_KEY_BYTES} hex digits (got {len(text)} characters)")
     return key
+
+
+# --- the message authentication code ------------------------------------------------
+
+#: Label prefix of the extra `layout.dim` entry that carries a message's code:
+#: ``"mac:OWNER:HEX"`` with size 0 and stride 0 (it describes no data).
+MAC_PREFIX = "mac:"
+#: Bytes of HMAC-SHA256 kept (hex: twice as many digits); 128 bits, RFC 2104 Sec. 5.
+MAC_BYTES = 16
+
+
+def _field(text: str) -> bytes:
+    raw = text.encode("utf-8", "surrogatepass")
+    return struct.pack("<I", len(raw)) + raw
+
+
+def message_code(key: bytes, topic: str, owner: str, label: str, data: object) -> str:
+    """The code (hex) of a vector message: HMAC-SHA256 with the run's key over the topic,
+    the owner's node name, the first dim's label and the data as float64 little endian,
+    each text length-prefixed so no two different messages share the signed bytes."""
+    body = np.asarray(data, dtype="<f8").tobytes()
+    signed = _field(topic) + _field(owner) + _field(label) + body
+    return hmac.new(key, signed, hashlib.sha256).digest()[:MAC_BYTES].hex()
+
+
+def mac_label(owner: str, code: str) -> str:
+    """The label of the code's `layout.dim` entry."""
+    return f"{MAC_PREFIX}{owner}:{code}"
+
+
+def parse_mac_label(label: str) -> tuple[str, str] | None:
+    """(owner, code) of a code's label; None for a label that is not one."""
+    if not label.startswith(MAC_PREFIX):
+        return None
+    owner, sep, code = label[len(MAC_PREFIX):].rpartition(":")
+    if not sep or not owner or len(code) != 2 * MAC_BYTES:
+        return None
+    return owner, code
+
+
+def sign(msg: Any, topic: str, owner: str, key: bytes) -> Any:
+    """Attach `owner`'s code to a packed message (one extra dim) and return it."""
+    from std_msgs.msg import MultiArrayDimension
+
+    code = message_code(key, topic, owner, msg.layout.dim[0].label, msg.data)
+    msg.layout.dim = [*msg.layout.dim,
+                      MultiArrayDimension(label=mac_label(owner, code), size=0, stride=0)]
+    return msg
+
+
+def verify(msg: Any, topic: str, owners: tuple[str, ...], key: bytes) -> str | None:
+    """None when `msg` carries a valid code of one of `owners` made with `key`; else the
+    cause: "unsigned" (no code), "foreign" (a code in another node's name) or "bad code"
+    (a code that does not check: another key, or a message changed after signing)."""
+    dims = list(msg.layout.dim)
+    if len(dims) != 2:
+        return "unsigned"
+    parsed = parse_mac_label(dims[1].label)
+    if parsed is None:
+        return "unsigned"
+    owner, code = parsed
+    if owner not in owners:
+        return "foreign"
+    want = message_code(key, topic, owner, dims[0].label, msg.data)
+    return None if hmac.compare_digest(want, code) else "bad code"

@@ -25,6 +25,7 @@ import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from lpre_plant.errors import MessageError
+from lpre_plant.graph.authentication import parse_mac_label
 from lpre_plant.model.scaling import SECTION_NAMES as _MODEL_SECTION_NAMES
 from lpre_plant.model.scaling import STATE_NAMES as _MODEL_STATE_NAMES
 
@@ -37,6 +38,14 @@ __all__ = [
     "CONTROLLER_STATUS_NAMES",
     "DATA_QOS",
     "LATCHED_QOS",
+    "OWNER_ACTUATOR",
+    "OWNER_CONTROLLER",
+    "OWNER_CONVERSION",
+    "OWNER_OPERATOR",
+    "OWNER_PLANT",
+    "OWNER_PREPROC",
+    "OWNER_THROTTLE",
+    "TOPIC_OWNERS",
     "OUTPUT_NAMES",
     "REFERENCE_NAMES",
     "SECTION_NAMES",
@@ -56,6 +65,7 @@ __all__ = [
     "QosSpec",
     "VectorTopic",
     "label_for",
+    "owners_of",
     "pack",
     "qos_for",
     "unpack",
@@ -135,6 +145,40 @@ TOPIC_SECTIONS_CMD = "/lpre/valve_sections_cmd"
 TOPIC_ANGLES_CMD = "/lpre/valve_angles_cmd"
 TOPIC_ANGLES = "/lpre/valve_angles"
 TOPIC_CONTROLLER_STATUS = "/lpre/controller_status"
+
+
+#: The node that publishes each topic (DESIGN.md "Topics"): the name its process gives
+#: `Node.__init__`. A subscriber in a keyed graph takes a message only with a code made
+#: in one of these names. /lpre/setpoint: the throttle node, or an operator's tool that
+#: holds the run's key and signs as "lpre_operator".
+OWNER_PLANT = "lpre_plant"
+OWNER_PREPROC = "lpre_preproc"
+OWNER_CONTROLLER = "lpre_controller"
+OWNER_CONVERSION = "lpre_conversion"
+OWNER_ACTUATOR = "lpre_actuator"
+OWNER_THROTTLE = "lpre_throttle"
+OWNER_OPERATOR = "lpre_operator"
+
+TOPIC_OWNERS: Mapping[str, tuple[str, ...]] = MappingProxyType({
+    TOPIC_CLOCK: (OWNER_PLANT,),
+    TOPIC_STATE: (OWNER_PLANT,),
+    TOPIC_OUTPUTS: (OWNER_PLANT,),
+    TOPIC_REFERENCE: (OWNER_PREPROC,),
+    TOPIC_SECTIONS_CMD: (OWNER_CONTROLLER,),
+    TOPIC_CONTROLLER_STATUS: (OWNER_CONTROLLER,),
+    TOPIC_ANGLES_CMD: (OWNER_CONVERSION,),
+    TOPIC_ANGLES: (OWNER_ACTUATOR,),
+    TOPIC_SETPOINT: (OWNER_THROTTLE, OWNER_OPERATOR),
+})
+
+
+def owners_of(topic: str) -> tuple[str, ...]:
+    """The node names allowed to publish `topic` (KeyError for a topic not in the contract)."""
+    try:
+        return TOPIC_OWNERS[topic]
+    except KeyError:
+        raise KeyError(f"unknown topic {topic!r}; known topics: "
+                       f"{', '.join(TOPIC_OWNERS)}") from None
 
 
 @dataclass(frozen=True)
@@ -296,7 +340,9 @@ def unpack(
     order of ``names``. ``topic`` only makes the error messages say where the
     message came from. Raises MessageError for a message of another type, a
     missing or inconsistent layout, a wrong element count, wrong labels or a
-    non-finite value.
+    non-finite value. A second dim is accepted only as a code's ("mac:OWNER:HEX", size 0,
+    stride 0: authentication.sign); whether the code checks is the subscriber's test
+    (graph.admission), not unpack's.
     """
     names = _check_names(names)
     expected = _describe(names, topic)
@@ -319,10 +365,11 @@ def unpack(
     if data.shape != (1 + len(names),):
         raise MessageError(f"expected {expected}, got {data.size}")
     dim = layout.dim[0]
-    if len(layout.dim) != 1 or layout.data_offset != 0:
+    if not _dims_ok(layout.dim) or layout.data_offset != 0:
         raise MessageError(
             f"expected one layout dimension with data_offset 0{where}, got "
-            f"{len(layout.dim)} dimensions and data_offset {layout.data_offset}"
+            f"{len(layout.dim)} dimensions and data_offset {layout.data_offset} (a second "
+            f"is taken only as a code's: label 'mac:OWNER:HEX', size 0)"
         )
     if dim.size != data.size or dim.stride != data.size:
         raise MessageError(
@@ -335,6 +382,16 @@ def unpack(
     if bad:
         raise MessageError(f"non-finite values{where}: {bad}")
     return float(data[0]), data[1:]
+
+
+def _dims_ok(dims: Sequence[MultiArrayDimension]) -> bool:
+    """One dim, or one and the code's (authentication.sign): label "mac:OWNER:HEX", size 0."""
+    if len(dims) == 1:
+        return True
+    if len(dims) != 2:
+        return False
+    mac = dims[1]
+    return mac.size == 0 and mac.stride == 0 and parse_mac_label(mac.label) is not None
 
 
 def _label_mismatch(label: str, names: tuple[str, ...], where: str) -> str:

@@ -138,7 +138,13 @@ class LatestClock:
     a node that only needs the time now and then (the preprocessor stamping
     a reference) reads it here instead: the subscription sits on a helper
     node outside every executor, keeps the last sample, and `now_s()` takes it.
+
+    /clock (rosgraph_msgs/Clock) cannot carry a code, so it is trusted by its order: a
+    /clock older than the newest one taken is dropped and counted (cause "clock went
+    back", in the node's final line with its other drops); time never goes back here.
     """
+
+    topic = itf.TOPIC_CLOCK
 
     def __init__(self, node: Node) -> None:
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -151,13 +157,23 @@ class LatestClock:
                          reliability=ReliabilityPolicy.BEST_EFFORT)
         self._sub = self._node.create_subscription(Clock, itf.TOPIC_CLOCK, lambda _m: None, qos)
         self._t: float | None = None
+        self.dropped = 0
+        node.__dict__.setdefault("_lpre_inputs", []).append(self)  # node_support.drop_counts
 
     def now_s(self) -> float | None:
         """Simulation time [s] of the newest /clock received, None before the first."""
         for msg in take_all(self._sub):
             stamp = msg.clock  # type: ignore[attr-defined]  # a rosgraph_msgs/Clock
-            self._t = stamp.sec + 1e-9 * stamp.nanosec
+            t = stamp.sec + 1e-9 * stamp.nanosec
+            if self._t is not None and t < self._t:
+                self.dropped += 1
+                continue
+            self._t = t
         return self._t
+
+    def counts(self) -> dict[str, int]:
+        """Drops by cause (only "clock went back")."""
+        return {"clock went back": self.dropped} if self.dropped else {}
 
     def destroy(self) -> None:
         self._node.destroy_node()

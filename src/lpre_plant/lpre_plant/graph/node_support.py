@@ -10,6 +10,8 @@ and stop the same way.
 
 from __future__ import annotations
 
+import fnmatch
+import json
 import sys
 import time
 from collections.abc import Callable, Collection, Sequence
@@ -18,6 +20,7 @@ from typing import Any, TypeVar
 import numpy as np
 import rclpy
 import rclpy.clock
+import yaml
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -25,15 +28,18 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64MultiArray
 
-from lpre_plant.errors import MessageError
+from lpre_plant.errors import ParameterError
 from lpre_plant.graph import contract as itf
+from lpre_plant.graph.admission import Admission, Cause, StampRule
+from lpre_plant.graph.authentication import run_key_from_env, sign
 from lpre_plant.graph.input_pump import InputPump
 from lpre_plant.model.run_config import RunConfig, RunMode, parse_run_mode
 
-__all__ = ["VectorInput", "publish_vector", "declare_run_config", "declare_run_mode",
+__all__ = ["VectorInput", "VectorPublisher", "node_key", "drop_counts", "drop_line",
+           "publish_vector", "declare_run_config", "declare_run_mode",
            "ClockWatchdog", "vector_publisher", "WhenMatched", "declare_extra_subscribers",
            "spin_until", "run_node", "EXIT_OK", "EXIT_FAILED", "EXIT_BAD_PARAMETER",
-           "EXIT_INTERRUPTED", "BAD_PARAMETER_ERRORS"]
+           "EXIT_INTERRUPTED", "BAD_PARAMETER_ERRORS", "check_parameters"]
 
 #: Exit codes of a node process (`run_node`).
 EXIT_OK = 0
@@ -46,39 +52,113 @@ EXIT_INTERRUPTED = 130  # SIGINT before the node's work was done (128 + SIGINT)
 BAD_PARAMETER_ERRORS: tuple[type[Exception], ...] = (ValueError, TypeError, ParameterException)
 
 
+def node_key() -> bytes | None:
+    """The run's key of this process (authentication.RUN_KEY_ENV; None: unkeyed), read once.
+
+    A garbled key is a ParameterError, so `run_node` ends the node with one line, exit 2."""
+    global _KEY_READ, _KEY
+    if not _KEY_READ:
+        _KEY, _KEY_READ = run_key_from_env(), True
+    return _KEY
+
+
+_KEY: bytes | None = None
+_KEY_READ = False
+
+
+def _inputs(node: Node) -> list[Any]:
+    return node.__dict__.setdefault("_lpre_inputs", [])
+
+
 class VectorInput:
-    """A checked subscription: unpacks, rejects malformed messages with a logged
-    error (counted in `rejected`), keeps the last good value, calls on_value."""
+    """A checked subscription: every message goes through an `Admission` (contract,
+    owner's code when the node holds the run's key, stamp `rule`, physical range);
+    a dropped one is logged once per cause and counted (`dropped`, `rejected`), a taken
+    one kept as the last good value and passed to on_value."""
 
     def __init__(self, node: Node, topic: str,
                  on_value: Callable[[float, np.ndarray], None] | None = None,
-                 latest_only: bool = False) -> None:
+                 latest_only: bool = False, rule: StampRule | None = None) -> None:
         """latest_only: keep only the newest message in the reader's queue
-        (depth 1), for a node that samples its input on its own clock."""
+        (depth 1), for a node that samples its input on its own clock.
+        rule: the stamps expected (admission.TickSequence / NonDecreasing)."""
         self.node, self.topic = node, topic
         self.names = itf.VECTOR_TOPICS[topic].names
         self.on_value = on_value
+        self.admission = Admission(topic, node_key(), rule)
         self.t: float | None = None
         self.value: np.ndarray | None = None
         self.received = 0
-        self.rejected = 0
         qos = itf.qos_for(topic).to_rclpy()
         if latest_only:
             qos.depth = 1
+        _inputs(node).append(self)
         self.sub = node.create_subscription(Float64MultiArray, topic, self.on_message, qos)
 
+    @property
+    def rejected(self) -> int:
+        """Messages dropped so far, all causes."""
+        return sum(self.admission.dropped.values())
+
+    def counts(self) -> dict[str, int]:
+        return self.admission.counts()
+
     def on_message(self, msg: Float64MultiArray) -> None:
-        try:
-            t, v = itf.unpack(msg, self.names, topic=self.topic)
-        except MessageError as err:
-            self.rejected += 1
-            self.node.get_logger().error(f"dropped a message on {self.topic} "
-                                         f"({self.rejected} so far): {err}")
+        verdict = self.admission.admit(msg)
+        if isinstance(verdict[0], Cause):
+            cause, detail = verdict
+            if self.admission.dropped[cause] == 1:
+                self.node.get_logger().error(
+                    f"dropped a message on {self.topic} ({cause.value}): {detail}; further "
+                    f"drops of this cause are counted, not logged")
             return
+        t, v = verdict
         self.t, self.value = t, v
         self.received += 1
         if self.on_value is not None:
             self.on_value(t, v)
+
+
+def drop_counts(node: Node) -> dict[str, dict[str, int]]:
+    """Every checked input's drops by cause, keyed by topic (only topics with drops)."""
+    out: dict[str, dict[str, int]] = {}
+    for entry in _inputs(node):
+        counts = entry.counts()
+        if counts:
+            merged = out.setdefault(entry.topic, {})
+            for cause, n in counts.items():
+                merged[cause] = merged.get(cause, 0) + n
+    return out
+
+
+def drop_line(node: Node) -> str:
+    """The final log line's counts: ``dropped N message(s) {JSON by topic and cause}``."""
+    counts = drop_counts(node)
+    total = sum(n for by_cause in counts.values() for n in by_cause.values())
+    return f"dropped {total} message(s) {json.dumps(counts, sort_keys=True)}"
+
+
+class VectorPublisher:
+    """A node's publisher of one vector topic; signs what it publishes when the node
+    holds the run's key (the code in the node's own name: authentication.sign)."""
+
+    def __init__(self, node: Node, topic: str) -> None:
+        self.topic = topic
+        self.owner = node.get_name()
+        self.key = node_key()
+        self.pub = node.create_publisher(Float64MultiArray, topic,
+                                         itf.qos_for(topic).to_rclpy())
+
+    def publish(self, msg: Float64MultiArray) -> None:
+        if self.key is not None:
+            sign(msg, self.topic, self.owner, self.key)
+        self.pub.publish(msg)
+
+    def get_subscription_count(self) -> int:
+        return self.pub.get_subscription_count()
+
+    def __getattr__(self, name: str) -> Any:  # the rest of rclpy's Publisher
+        return getattr(self.pub, name)
 
 
 class WhenMatched:
@@ -108,11 +188,13 @@ def declare_extra_subscribers(node: Node) -> int:
     return int(node.declare_parameter("extra_subscribers", 0).value)
 
 
-def vector_publisher(node: Node, topic: str):
-    return node.create_publisher(Float64MultiArray, topic, itf.qos_for(topic).to_rclpy())
+def vector_publisher(node: Node, topic: str) -> VectorPublisher:
+    """The node's publisher of a vector topic (signing when keyed)."""
+    return VectorPublisher(node, topic)
 
 
 def publish_vector(pub, t: float, values: Sequence[float] | np.ndarray, topic: str) -> None:
+    """Pack and publish (a `VectorPublisher` signs it when the node holds the key)."""
     pub.publish(itf.pack(t, values, itf.VECTOR_TOPICS[topic].names))
 
 
@@ -189,6 +271,56 @@ def spin_until(node: Node, stopped: Callable[[], bool],
             after()
 
 
+def _params_files(args: Sequence[str]) -> list[str]:
+    """The --params-file paths among rclpy's arguments."""
+    files, in_ros = [], False
+    for i, arg in enumerate(args):
+        if arg == "--ros-args":
+            in_ros = True
+        elif arg == "--":
+            in_ros = False
+        elif in_ros and arg == "--params-file" and i + 1 < len(args):
+            files.append(args[i + 1])
+    return files
+
+
+def _section_matches(section: object, node: Node) -> bool:
+    if not isinstance(section, str):
+        return False
+    name = node.get_fully_qualified_name()
+    return section in {"/**", "/*", node.get_name(), name} or (
+        "*" in section and fnmatch.fnmatchcase(name, "/" + section.lstrip("/")))
+
+
+def check_parameters(node: Node, args: Sequence[str] | None = None,
+                     allowed: Callable[[str], bool] | None = None) -> None:
+    """ParameterError for a parameter given to `node` that it does not declare (a typo,
+    e.g. mpc.bogus:=1, would otherwise be ignored) and for a --params-file none of whose
+    sections names this node (a misspelt node name: the whole file would be ignored).
+    `allowed(name)`: undeclared names the node takes on purpose (the controller: the
+    tuning of the other controllers in the same file)."""
+    parameters = getattr(node, "_parameters", None)  # rclpy keeps no public list
+    if parameters is None:  # not an rclpy Node (a test's stand-in)
+        return
+    declared = set(parameters)
+    given = set(getattr(node, "_parameter_overrides", {}))
+    unknown = sorted(n for n in given - declared if allowed is None or not allowed(n))
+    if unknown:
+        raise ParameterError(f"unknown parameter(s) for {node.get_name()}: "
+                             f"{', '.join(unknown)}")
+    for path in _params_files(sys.argv if args is None else args):
+        try:
+            with open(path, encoding="utf-8") as f:
+                doc = yaml.safe_load(f)
+        except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+            raise ParameterError(f"cannot read --params-file {path}: {err}") from err
+        sections = list(doc) if isinstance(doc, dict) else []
+        if not any(_section_matches(s, node) for s in sections):
+            raise ParameterError(f"--params-file {path} has no section for node "
+                                 f"{node.get_name()} (sections: "
+                                 f"{', '.join(map(str, sections)) or 'none'})")
+
+
 def _one_line(err: BaseException) -> str:
     text = " ".join(line.strip() for line in str(err).splitlines() if line.strip())
     return text or type(err).__name__
@@ -231,8 +363,12 @@ def run_node(name: str, make: Callable[[], NodeT], serve: Callable[[NodeT], int 
     try:
         try:
             node = make()
+            check_parameters(node, args, getattr(node, "allowed_undeclared", None))
         except BAD_PARAMETER_ERRORS as err:
             print(f"{name}: bad parameter: {_one_line(err)}", file=sys.stderr, flush=True)
+            if node is not None:  # built, then refused by check_parameters: no report
+                node.destroy_node()
+                node = None
             return EXIT_BAD_PARAMETER
         code = serve(node) or EXIT_OK
     except failures as err:
@@ -240,11 +376,19 @@ def run_node(name: str, make: Callable[[], NodeT], serve: Callable[[NodeT], int 
         code = EXIT_FAILED
     except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C / SIGINT
         code = interrupted
+    except Exception:
+        if rclpy.ok():
+            raise
+        # a stop signal shut rclpy's context down in the middle of a call (a take or a
+        # publish fails on the invalid context): the node was stopped, not broken
+        code = interrupted
     finally:
         if node is not None:
             stop_code = on_stop(node) if on_stop is not None else None
             if code == EXIT_OK and stop_code:
                 code = stop_code
+            # the node's final line: what its inputs dropped, by topic and cause
+            print(f"[{name}] {drop_line(node)}", flush=True)
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()

@@ -1,0 +1,231 @@
+"""One validation for every subscriber of the graph: owner, code, stamp, range.
+
+`Admission.admit(msg)` takes a received Float64MultiArray and returns either the
+unpacked ``(t, vector)`` or the cause it is dropped for (`Cause`):
+
+* the contract's checks (`contract.unpack`): size, labels, layout; non-finite values;
+* with the run's key (authentication): a valid code from the topic's owner
+  (`contract.TOPIC_OWNERS`); unsigned, foreign-named and non-checking codes are dropped;
+* the stamp: inside the run's span, and in lockstep exactly the one expected next
+  (`TickSequence`: one message per tick or control instant; the duplicate, the past, the
+  far future and an off-grid stamp are dropped) or not going back (`NonDecreasing`);
+* the value's physical range (`range_check_for`): states and reference states positive
+  and below `STATE_MAX`, sections within [0, u_max] widened by `SECTION_SLACK`, angles
+  within the valve's travel [0, alpha_max].
+
+No rclpy here (the readers can use it too); node_support.VectorInput logs and counts.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lpre_plant.errors import MessageError
+from lpre_plant.graph import authentication as auth
+from lpre_plant.graph import contract as itf
+from lpre_plant.model.valves import VALVE_SPECS, section_max
+
+__all__ = ["Cause", "TickSequence", "NonDecreasing", "StampRule", "Admission", "range_check_for",
+           "STATE_MAX", "SECTION_SLACK", "STAMP_TOLERANCE"]
+
+#: Largest non-dimensional state taken (the nominal equilibrium is 1).
+STATE_MAX = 1e3
+#: Sections up to this fraction of u_max outside [0, u_max] are taken (the conversion
+#: saturates them, as before); further out they are dropped.
+SECTION_SLACK = 0.05
+#: A stamp this fraction of a step away from the grid is off-grid.
+STAMP_TOLERANCE = 1e-6
+
+
+class Cause(enum.Enum):
+    """Why a message was dropped (the words of the logs and the counts)."""
+
+    MALFORMED = "malformed"  # size, labels or layout (contract.unpack)
+    NON_FINITE = "non-finite"
+    UNSIGNED = "unsigned"  # keyed node, message without a code
+    FOREIGN = "foreign"  # a code in the name of a node that does not own the topic
+    BAD_CODE = "bad code"  # a code that does not check (another key, altered message)
+    OUT_OF_SPAN = "out of span"  # stamp outside the run's time span
+    OFF_GRID = "off grid"  # stamp between two ticks / control instants
+    DUPLICATE = "duplicate"  # the stamp of the last message taken
+    PAST = "past"  # older than the last message taken
+    FUTURE = "future"  # later than the stamp expected next
+    OUT_OF_RANGE = "out of range"  # a value outside its physical range
+    CLOCK_BACK = "clock went back"  # a /clock older than the newest one
+
+
+@dataclass
+class TickSequence:
+    """Lockstep stamps: t0, t0 + step, t0 + 2 step, ... each exactly once, in order.
+
+    `lockstep` False (realtime sampling): any stamp on or off the grid inside the span.
+    """
+
+    t0: float
+    step_s: float
+    t_end: float
+    lockstep: bool = True
+    next_index: int = 0
+
+    def check(self, t: float, _v: np.ndarray) -> tuple[Cause, str] | None:
+        if not self.t0 - self.step_s * STAMP_TOLERANCE <= t <= (
+                self.t_end + self.step_s * (1 + STAMP_TOLERANCE)):
+            return Cause.OUT_OF_SPAN, f"stamp {t!r} s outside {self.t0} .. {self.t_end} s"
+        if not self.lockstep:
+            return None
+        index = round((t - self.t0) / self.step_s)
+        if abs(t - (self.t0 + index * self.step_s)) > STAMP_TOLERANCE * self.step_s:
+            return Cause.OFF_GRID, f"stamp {t:.6f} s is not on the {self.step_s} s grid"
+        want = self.t0 + self.next_index * self.step_s
+        if index == self.next_index - 1:
+            return Cause.DUPLICATE, f"stamp {t:.6f} s again (expected {want:.6f} s)"
+        if index < self.next_index:
+            return Cause.PAST, f"stamp {t:.6f} s is past (expected {want:.6f} s)"
+        if index > self.next_index:
+            return Cause.FUTURE, f"stamp {t:.6f} s is ahead (expected {want:.6f} s)"
+        self.next_index += 1
+        return None
+
+
+@dataclass
+class NonDecreasing:
+    """Event stamps (reference, setpoint): never older than the last taken, the same
+    stamp only with other values, and at most `horizon_s` after `now()` (the node's
+    newest simulation time; None before it has one: then `t_min` .. `t_max` only)."""
+
+    now: Callable[[], float | None]
+    horizon_s: float = 1.0
+    t_min: float = 0.0
+    t_max: float = math.inf
+    last: tuple[float, bytes] | None = field(default=None)
+
+    def check(self, t: float, v: np.ndarray) -> tuple[Cause, str] | None:
+        if not self.t_min <= t <= self.t_max:
+            return Cause.OUT_OF_SPAN, f"stamp {t!r} s outside {self.t_min} .. {self.t_max} s"
+        now = self.now()
+        if now is not None and t > now + self.horizon_s:
+            return Cause.FUTURE, (f"stamp {t:.6f} s is more than {self.horizon_s} s after "
+                                  f"the node's time {now:.6f} s")
+        if self.last is not None:
+            if t < self.last[0]:
+                return Cause.PAST, f"stamp {t:.6f} s is before the last ({self.last[0]:.6f} s)"
+            if t == self.last[0] and v.tobytes() == self.last[1]:
+                return Cause.DUPLICATE, f"the message of {t:.6f} s again"
+        self.last = (t, v.tobytes())
+        return None
+
+
+StampRule = TickSequence | NonDecreasing
+RangeCheck = Callable[[np.ndarray], str | None]
+
+
+def _within(names: tuple[str, ...], v: np.ndarray, lo: np.ndarray | float,
+            hi: np.ndarray | float, what: str) -> str | None:
+    bad = np.flatnonzero((v < lo) | (v > hi))
+    if bad.size == 0:
+        return None
+    lo_a, hi_a = np.broadcast_to(lo, v.shape), np.broadcast_to(hi, v.shape)
+    return "; ".join(f"{names[i]} = {v[i]:.6g} outside {what} {lo_a[i]:.6g} .. {hi_a[i]:.6g}"
+                     for i in bad[:3])
+
+
+def _states(v: np.ndarray) -> str | None:
+    if np.all(v > 0.0) and np.all(v <= STATE_MAX):
+        return None
+    return _within(itf.STATE_NAMES, v, np.nextafter(0.0, 1.0), STATE_MAX, "states")
+
+
+_U_MAX = section_max()
+_U_LO, _U_HI = -SECTION_SLACK * _U_MAX, (1.0 + SECTION_SLACK) * _U_MAX
+_ALPHA_MAX = np.array([s.alpha_max_rad for s in VALVE_SPECS])
+_ALPHA_HI = _ALPHA_MAX * (1.0 + 1e-12)
+
+
+def _sections(v: np.ndarray) -> str | None:
+    return _within(itf.SECTION_NAMES, v, _U_LO, _U_HI, "sections")
+
+
+def _angles(v: np.ndarray) -> str | None:
+    return _within(itf.ANGLE_NAMES, v, 0.0, _ALPHA_HI, "the valve travel")
+
+
+def _reference(v: np.ndarray) -> str | None:
+    n = len(itf.STATE_NAMES)
+    return _states(v[:n]) or _sections(v[n:])
+
+
+def _setpoint(v: np.ndarray) -> str | None:
+    return _within(itf.SETPOINT_NAMES, v, np.nextafter(0.0, 1.0), 1e3, "setpoint values")
+
+
+_RANGES: Mapping[str, RangeCheck] = {
+    itf.TOPIC_STATE: _states,
+    itf.TOPIC_REFERENCE: _reference,
+    itf.TOPIC_SECTIONS_CMD: _sections,
+    itf.TOPIC_ANGLES_CMD: _angles,
+    itf.TOPIC_ANGLES: _angles,
+    itf.TOPIC_SETPOINT: _setpoint,
+}
+
+
+def range_check_for(topic: str) -> RangeCheck | None:
+    """The physical-range check of a topic's vector (None: finite is all it needs)."""
+    return _RANGES.get(topic)
+
+
+class Admission:
+    """Owner, code, stamp and range checks of one subscription (see the module text).
+
+    key: the run's key (None: a node started alone; unsigned messages are taken and
+    codes not checked). rule: the stamps expected (None: any finite stamp). The counts of
+    each cause are in `dropped`; `taken` counts what passed.
+    """
+
+    def __init__(self, topic: str, key: bytes | None, rule: StampRule | None = None,
+                 check_range: bool = True) -> None:
+        self.topic = topic
+        self.names = itf.VECTOR_TOPICS[topic].names
+        self.owners = itf.owners_of(topic)
+        self.key = key
+        self.rule = rule
+        self.range_check = range_check_for(topic) if check_range else None
+        self.dropped: dict[Cause, int] = {}
+        self.taken = 0
+
+    def admit(self, msg: object) -> tuple[float, np.ndarray] | tuple[Cause, str]:
+        """``(t, vector)`` for a message to take, else ``(cause, detail)`` (counted)."""
+        verdict = self._verdict(msg)
+        if isinstance(verdict[0], Cause):
+            cause = verdict[0]
+            self.dropped[cause] = self.dropped.get(cause, 0) + 1
+        else:
+            self.taken += 1
+        return verdict
+
+    def _verdict(self, msg: object) -> tuple[float, np.ndarray] | tuple[Cause, str]:
+        try:
+            t, v = itf.unpack(msg, self.names, topic=self.topic)
+        except MessageError as err:
+            text = str(err)
+            cause = Cause.NON_FINITE if text.startswith("non-finite") else Cause.MALFORMED
+            return cause, text
+        if self.key is not None:
+            why = auth.verify(msg, self.topic, self.owners, self.key)
+            if why is not None:
+                cause = {"unsigned": Cause.UNSIGNED, "foreign": Cause.FOREIGN}.get(
+                    why, Cause.BAD_CODE)
+                return cause, f"{why}: not a message of {' or '.join(self.owners)}"
+        if self.range_check is not None and (why := self.range_check(v)) is not None:
+            return Cause.OUT_OF_RANGE, why
+        if self.rule is not None and (bad := self.rule.check(t, v)) is not None:
+            return bad
+        return t, v
+
+    def counts(self) -> dict[str, int]:
+        """The drops so far by cause word."""
+        return {cause.value: n for cause, n in self.dropped.items()}
