@@ -13,7 +13,8 @@ Dask cluster whose scheduler is --scheduler. Writes DIR/summary.json (with
 `constraint_hold_rate`, the share of runs holding every constraint from
 1.9 s to the end), DIR/runs.json (every run's KPIs), DIR/histograms.png and
 DIR/envelope.png, and prints the scripts/sil.py command that re-runs each of
-the worst runs in the full ROS graph. Exit status 0, 2 for bad arguments or
+the worst runs in the full ROS graph. Exit status 0, 2 for bad arguments (one
+line; --out is checked, and created, before any run), an unwritable --out or
 an unreachable scheduler, 1 when some run raised. The work is
 `lpre_controller.bench.campaign_report.run_campaign_report`.
 """
@@ -23,7 +24,6 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
 from lpre_controller.bench.campaign import START_MODES, RunResult
 from lpre_controller.bench.campaign_report import (
@@ -33,32 +33,43 @@ from lpre_controller.bench.campaign_report import (
 )
 from lpre_controller.bench.operating_points import NOMINAL_SETPOINT, RUN_END_S, RUN_START_S
 from lpre_controller.errors import ControllerError
+from lpre_plant.cli_types import (
+    INT64_MAX,
+    ArgumentParser,
+    finite_float,
+    int64,
+    nonnegative_int,
+    output_folder,
+    positive_float,
+    positive_int,
+)
+from lpre_plant.output_folder import OutputFolderError
 
 CONTROLLERS = ("mpc", "pid", "lqr", "ol")
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("-n", type=int, required=True, help="number of runs")
+    ap = ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-n", type=positive_int, required=True, help="number of runs")
     ap.add_argument("--controller", choices=CONTROLLERS, required=True)
-    ap.add_argument("--out", type=Path, required=True, help="output folder")
+    ap.add_argument("--out", type=output_folder, required=True, help="output folder")
     ap.add_argument("--scheduler", default=None,
                     help="Dask scheduler address (tcp://host:port); default: local processes")
-    ap.add_argument("--local-cluster", type=int, default=None, metavar="K",
+    ap.add_argument("--local-cluster", type=positive_int, default=None, metavar="K",
                     help="start a Dask LocalCluster of K worker processes on 127.0.0.1 and "
                          "run on it (what --scheduler does, on this machine)")
-    ap.add_argument("--scheduler-timeout", type=float, default=30.0,
+    ap.add_argument("--scheduler-timeout", type=positive_float, default=30.0,
                     help="seconds to wait for the Dask scheduler")
-    ap.add_argument("--workers", type=int, default=None,
+    ap.add_argument("--workers", type=positive_int, default=None,
                     help="local worker processes (default: all cores); ignored with --scheduler")
     ap.add_argument("--serial", action="store_true", help="run in this process, one by one")
-    ap.add_argument("--seed0", type=int, default=0, help="seed of the first run")
-    ap.add_argument("--setpoint", type=float, nargs=4, default=NOMINAL_SETPOINT,
+    ap.add_argument("--seed0", type=int64, default=0, help="seed of the first run (int64)")
+    ap.add_argument("--setpoint", type=positive_float, nargs=4, default=NOMINAL_SETPOINT,
                     metavar=("P_CC", "MR_PI", "MR_CC", "MR_GG"))
-    ap.add_argument("--t-end", type=float, default=RUN_END_S, help="end of each run [s]")
+    ap.add_argument("--t-end", type=finite_float, default=RUN_END_S, help="end of each run [s]")
     ap.add_argument("--start", choices=START_MODES, default="reference",
                     help="start sequence towards the setpoint's u_r (default) or u = 1")
-    ap.add_argument("--worst", type=int, default=5, help="worst runs listed")
+    ap.add_argument("--worst", type=nonnegative_int, default=5, help="worst runs listed")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     args = ap.parse_args(argv)
@@ -68,6 +79,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         ap.error(f"--workers must be at least 1, got {args.workers}")
     if args.seed0 < 0:
         ap.error(f"--seed0 must be >= 0, got {args.seed0}")
+    if args.seed0 > INT64_MAX - (args.n - 1):
+        ap.error(f"--seed0 + n - 1 must fit int64 (<= {INT64_MAX}), got seed0 {args.seed0} "
+                 f"and n {args.n}")
     if not RUN_START_S < args.t_end <= 10.0:
         ap.error(f"--t-end must lie in ({RUN_START_S:g}, 10] s, got {args.t_end}")
     if sum(bool(v) for v in (args.serial, args.scheduler, args.local_cluster)) > 1:
@@ -113,7 +127,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         outcome = run_campaign_report(request, args.out, on_start=progress.start,
                                       on_result=progress.update)
-    except ControllerError as err:
+    except (ControllerError, OutputFolderError) as err:
         print(f"campaign.py: {err}", file=sys.stderr)
         return 2
     finally:

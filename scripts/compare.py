@@ -18,7 +18,9 @@ table and the issue's targets as measured. --record C:POINT ... (or --record
 all) re-runs cases in the full ROS graph (scripts/sil.py) into DIR/record/,
 each recorded to MCAP and scored by scripts/report.py, and prints how far the
 recorded KPIs are from the in-process ones. The work is
-`lpre_controller.bench.comparison`.
+`lpre_controller.bench.comparison`. Exit status 0, 2 for a bad option (one
+line), an unwritable --out (checked, and created, before any case runs) or an
+executor that cannot be made.
 """
 
 from __future__ import annotations
@@ -37,17 +39,19 @@ from lpre_controller.bench.comparison import (
 )
 from lpre_controller.bench.operating_points import POINT_NAMES
 from lpre_controller.errors import ControllerError
+from lpre_plant.cli_types import ArgumentParser, int64, output_folder, positive_int
+from lpre_plant.output_folder import OutputFolderError
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, required=True, help="output folder")
-    ap.add_argument("--seed", type=int, default=-1,
+    ap = ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=output_folder, required=True, help="output folder")
+    ap.add_argument("--seed", type=int64, default=-1,
                     help="dispersion seed of every case (default -1: the nominal engine)")
     ap.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS))
-    ap.add_argument("--workers", type=int, default=None,
+    ap.add_argument("--workers", type=positive_int, default=None,
                     help="local worker processes (default: all cores)")
     ap.add_argument("--serial", action="store_true", help="run the cases in this process")
     ap.add_argument("--start", choices=START_MODES, default="reference",
@@ -74,7 +78,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 start=args.start, serial=args.serial, workers=args.workers)
     try:
         comparison = run_comparison(request, args.out)
-    except ControllerError as err:
+    except (ControllerError, OutputFolderError) as err:
         print(f"compare.py: {err}", file=sys.stderr)
         return 2
     for line in comparison.missing:

@@ -13,7 +13,9 @@ here override the parameters file, anything from ``--ros-args`` on goes to
 rclpy. ``--clock`` publishes /clock from the log times (simulation time)
 instead of the recorded /clock. Discovery stays on this host unless
 ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise; ``--domain`` sets ROS_DOMAIN_ID.
-Exit status 0 when the replay ended, 1 on an error, 2 on bad usage.
+Exit status 0 when the replay ended, 1 on an error, 2 on bad usage (one line:
+rates and durations finite and >= 0, --domain 0..232, --params-file a ROS 2
+parameters file).
 """
 
 from __future__ import annotations
@@ -22,29 +24,39 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from lpre_plant.cli_types import (
+    ArgumentParser,
+    nonnegative_float,
+    nonnegative_int,
+    ros_domain_id,
+    ros_params_file,
+)
 from lpre_plant.recording.command_line import command_line, ros_invocation
 
 
 def parse_args(argv: Sequence[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("input", nargs="?", help="the .mcap recording")
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="topics to replay")
     parser.add_argument("--clock", action="store_true", help="publish /clock from the log times")
     pace = parser.add_mutually_exclusive_group()
     pace.add_argument(
-        "--rate", type=float, help="simulation s per wall s (default 1; 0: no pacing)"
+        "--rate", type=nonnegative_float, help="simulation s per wall s (default 1; 0: no pacing)"
     )
     pace.add_argument(
         "--as-fast-as-possible", action="store_true", help="no pacing (same as --rate 0)"
     )
     parser.add_argument("--loop", action="store_true", help="start over at the end until stopped")
-    parser.add_argument("--wait-for-subscribers", type=int, metavar="N")
-    parser.add_argument("--wait-timeout-s", type=float, metavar="S")
-    parser.add_argument("--start-delay-s", type=float, metavar="S")
-    parser.add_argument("--linger-s", type=float, metavar="S")
-    parser.add_argument("--history-depth", type=int, metavar="N")
-    parser.add_argument("--params-file", metavar="YAML", help="ROS 2 parameters file")
-    parser.add_argument("--domain", type=int, metavar="N", help="ROS_DOMAIN_ID to use")
+    parser.add_argument("--wait-for-subscribers", type=nonnegative_int, metavar="N")
+    parser.add_argument("--wait-timeout-s", type=nonnegative_float, metavar="S")
+    parser.add_argument("--start-delay-s", type=nonnegative_float, metavar="S")
+    parser.add_argument("--linger-s", type=nonnegative_float, metavar="S")
+    parser.add_argument("--history-depth", type=nonnegative_int, metavar="N",
+                        help="publisher depth (0: the contract's)")
+    parser.add_argument("--params-file", type=ros_params_file, metavar="YAML",
+                        help="ROS 2 parameters file")
+    parser.add_argument("--domain", type=ros_domain_id, metavar="N",
+                        help="ROS_DOMAIN_ID to use (0..232)")
     return parser.parse_args(argv)
 
 

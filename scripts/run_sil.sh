@@ -12,7 +12,7 @@ usage() {
 usage: $PROG [--controller {mpc,pid,lqr,ol}]
              [--point {nominal,minimum,maximum} | --setpoint P_CC MR_PI MR_CC MR_GG]
              [--seed N] [--start {reference,nominal}] [--throttle] [--realtime]
-             [--out DIR]
+             [--out DIR [--overwrite]]
 
 One closed-loop software-in-the-loop run of the engine start-up: plant,
 actuator, conversion, preprocessor and controller as separate ROS 2
@@ -29,8 +29,9 @@ options:
   --setpoint P_CC MR_PI MR_CC MR_GG
                         explicit setpoint instead of --point (p_CC
                         non-dimensional, mixture ratios); positive numbers
-  --seed N              dispersion seed, integer 0..4294967295 (default: the
-                        nominal engine and sequence, no dispersion)
+  --seed N              dispersion seed, an int64 integer (default -1; a
+                        negative seed: the nominal engine and sequence, no
+                        dispersion)
   --start S             where the start sequence ramps the valves: reference
                         (default: the setpoint's open-loop command u_r, as the
                         seed paper's open loop) or nominal (u = 1 whatever the
@@ -39,14 +40,24 @@ options:
                         (1.0 -> 0.7 -> 1.2 -> 1.0, to 8.6 s) played on
                         /lpre/setpoint by lpre_controller.throttle_node
   --realtime            pace the plant by the wall clock (default: lockstep)
-  --out DIR             output directory (default: runs/sil-CONTROLLER-POINT-UTCTIME)
+  --out DIR             output directory, new or empty (default:
+                        runs/sil-CONTROLLER-POINT-UTCTIME)
+  --overwrite           DIR may hold an old run: its files (run.mcap,
+                        kpis.json, plots, logs/, pids.json) are removed first;
+                        a DIR holding anything else is still refused
   -h, --help            show this help and exit
 
 Options taking one value also accept --option=value.
 ROS_DOMAIN_ID is used when set (0..232); otherwise a free one is reserved.
 
-exit status: 0 run completed, $EXIT_USAGE bad arguments, other non-zero: set-up
-             or run failure (the message says which node and where its log is)
+A node that ends before the end of the run fails the run, naming the node
+and its log (DIR/logs/NODE.log). SIGINT, SIGTERM or SIGHUP stops every node,
+keeps what was recorded and exits 130, 143 or 129.
+
+exit status: 0 run completed, $EXIT_USAGE bad arguments, 2 a refused setpoint or
+             output folder (nothing written), 1 a failed run or report (the
+             message says which node and where its log is), 128 + N stopped
+             by signal N
 EOF
 }
 
@@ -54,6 +65,14 @@ die_usage() {
     echo "$PROG: error: $*" >&2
     echo "try '$PROG --help'" >&2
     exit "$EXIT_USAGE"
+}
+
+# An integer that fits int64 (a ROS integer parameter), compared digit-wise.
+is_int64() {
+    [[ "$1" =~ ^(-?)0*([0-9]{1,19})$ ]] || return 1
+    local digits="${BASH_REMATCH[2]:-0}" limit="9223372036854775807"
+    [ -n "${BASH_REMATCH[1]}" ] && limit="9223372036854775808"
+    [ "${#digits}" -lt 19 ] || [[ ! "$digits" > "$limit" ]]
 }
 
 is_positive_number() {
@@ -68,6 +87,7 @@ seed="-1"
 start="reference"
 throttle=0
 realtime=0
+overwrite=0
 out=""
 
 while [ "$#" -gt 0 ]; do
@@ -101,8 +121,8 @@ while [ "$#" -gt 0 ]; do
                     esac
                     ;;
                 --seed)
-                    [[ "$value" =~ ^[0-9]{1,10}$ ]] && [ "$value" -le 4294967295 ] \
-                        || die_usage "--seed must be an integer 0..4294967295; got '$value'"
+                    is_int64 "$value" \
+                        || die_usage "--seed must be an int64 integer; got '$value'"
                     seed="$value"
                     ;;
                 --start)
@@ -133,6 +153,9 @@ while [ "$#" -gt 0 ]; do
         --throttle)
             throttle=1
             ;;
+        --overwrite)
+            overwrite=1
+            ;;
         *)
             die_usage "unrecognised argument '$arg'"
             ;;
@@ -159,6 +182,7 @@ fi
 mode_args=()
 [ "$realtime" -eq 0 ] || mode_args=(--realtime)
 [ "$throttle" -eq 0 ] || mode_args+=(--throttle)
+[ "$overwrite" -eq 0 ] || mode_args+=(--overwrite)
 if [ "${#setpoint[@]}" -gt 0 ]; then
     target_args=(--setpoint "${setpoint[@]}")
 else

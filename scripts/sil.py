@@ -10,8 +10,14 @@ reserved for the run) with localhost-only discovery. The plant waits until
 the graph is ready, runs the continuous phase 1.5 s to 3 s; then every other
 process is stopped by its PID (SIGINT, then SIGTERM, then SIGKILL), the
 recorder finalises DIR/run.mcap and scripts/report.py writes DIR/kpis.json
-and the plots. Logs of every node go to DIR/logs/. The launcher itself is
+and the plots. Logs of every node go to DIR/logs/. DIR must be new or empty
+(--overwrite: replace the old run in it). A node that ends before the run's
+end fails the run, naming it. The launcher itself is
 `lpre_controller.bench.sil_graph.run_sil`.
+
+Exit status: 0 done, 1 the run or its report failed, 2 a bad option, a refused
+setpoint or output folder, 128 + N stopped by signal N (130 SIGINT, 143
+SIGTERM, 129 SIGHUP).
 """
 
 from __future__ import annotations
@@ -20,28 +26,41 @@ import argparse
 import sys
 from pathlib import Path
 
-from lpre_controller.bench.operating_points import POINT_NAMES
+from lpre_controller.bench.operating_points import POINT_NAMES, RUN_START_S
 from lpre_controller.bench.sil_graph import SilRun, run_setpoint, run_sil
 from lpre_controller.registry import ControllerKind
+from lpre_plant.cli_types import (
+    ArgumentParser,
+    float_above,
+    int64,
+    output_folder,
+    positive_float,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controller", choices=[k.value for k in ControllerKind], default="mpc")
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--point", choices=sorted(POINT_NAMES), default=None)
-    g.add_argument("--setpoint", type=float, nargs=4, metavar=("P_CC", "MR_PI", "MR_CC", "MR_GG"))
-    ap.add_argument("--seed", type=int, default=-1, help="dispersion seed (negative: nominal)")
+    g.add_argument("--setpoint", type=positive_float, nargs=4,
+                   metavar=("P_CC", "MR_PI", "MR_CC", "MR_GG"))
+    ap.add_argument("--seed", type=int64, default=-1,
+                    help="dispersion seed, int64 (negative: nominal)")
     ap.add_argument("--start", choices=("reference", "nominal"), default="reference",
                     help="start sequence towards the setpoint's u_r (default) or u = 1")
     ap.add_argument("--realtime", action="store_true", help="wall-clock paced, latest inputs")
-    ap.add_argument("--out", type=Path, required=True, help="output folder")
+    ap.add_argument("--out", type=output_folder, required=True,
+                    help="output folder, new or empty")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="--out may hold an old run: its files are removed first")
     ap.add_argument("--no-record", action="store_true", help="run without the recorder")
     ap.add_argument("--no-report", action="store_true", help="skip scripts/report.py")
-    ap.add_argument("--timeout", type=float, default=120.0, help="wall-time limit of the run [s]")
-    ap.add_argument("--t-end", type=float, default=None,
+    ap.add_argument("--timeout", type=positive_float, default=120.0,
+                    help="wall-time limit of the run [s]")
+    ap.add_argument("--t-end", type=float_above(RUN_START_S, " s"), default=None,
                     help="end of the run [s] (default 3; 8.6 with --throttle)")
     ap.add_argument("--throttle", action="store_true",
                     help="after the start-up, play the default throttle profile on "
@@ -54,7 +73,8 @@ def main(argv: list[str] | None = None) -> int:
     run = SilRun(controller=args.controller, setpoint=run_setpoint(args.point, args.setpoint),
                  out=args.out, seed=args.seed, start=args.start, realtime=args.realtime,
                  record=not args.no_record, report=not args.no_report,
-                 timeout_s=args.timeout, t_end_s=args.t_end, throttle=args.throttle)
+                 timeout_s=args.timeout, t_end_s=args.t_end, throttle=args.throttle,
+                 overwrite=args.overwrite)
     return run_sil(run, ROOT)
 
 

@@ -1,22 +1,51 @@
 """The SIL launcher's pieces that need no ROS: setpoint choice, the nodes' shared
-parameters, the package's parameter file, and starting, watching and stopping
-processes by PID (plain Python processes stand in for the nodes)."""
+parameters, the package's parameter file, starting, watching and stopping
+processes by PID (plain Python processes stand in for the nodes), the checks made
+before anything starts, the output-folder rules and the scripts' option types."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
+import signal
+import time
 from pathlib import Path
 
 import pytest
 
+from lpre_controller.bench.graph_processes import (
+    LogWaitTimeout,
+    RunStopped,
+    StopSignals,
+    signal_exit_code,
+)
 from lpre_controller.bench.operating_points import NOMINAL_SETPOINT, THROTTLE_END_S
 from lpre_controller.bench.sil_graph import (
+    EXIT_REFUSED,
     GraphProcesses,
     SilRun,
     run_parameters,
     run_setpoint,
+    run_sil,
     sil_params_file,
+)
+from lpre_plant.cli_types import (
+    ArgumentParser,
+    finite_float,
+    float_above,
+    int64,
+    nonnegative_float,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+    ros_domain_id,
+    ros_params_file,
+)
+from lpre_plant.output_folder import (
+    OutputFolderError,
+    check_output_folder,
+    prepare_run_folder,
 )
 from lpre_preproc.errors import SetpointError
 
@@ -120,10 +149,227 @@ def test_a_failed_process_is_reported_and_the_rest_are_stopped_by_pid(tmp_path):
                 {})
     graph.start("failing", ["-c", "raise SystemExit(3)"], {})
     graph.wait_for_log("sleeper", "ready:", timeout_s=30.0)
-    with pytest.raises(RuntimeError, match="failing did not log 'never' within 30.0 s"):
+    with pytest.raises(RuntimeError, match="failing exited with code 3 before the run started; "
+                       "see .*failing.log"):
         graph.wait_for_log("failing", "never", timeout_s=30.0)
 
     assert graph.first_failure() == ("failing", 3)
     graph.stop_all(grace_s=2.0)
     assert all(p.poll() is not None for p in graph.procs.values())
     assert graph.procs["sleeper"].returncode != 0  # ended by the signal
+
+
+def test_a_process_that_ends_with_code_0_is_seen_as_ended(tmp_path):
+    graph = _graph(tmp_path)
+    graph.start("quits", ["-c", "pass"], {})
+    graph.procs["quits"].wait(30)
+
+    assert graph.first_failure() is None  # exit 0 is no "failure" of its own ...
+    assert graph.ended() == ("quits", 0)  # ... but the launcher sees that it ended
+    assert graph.ended(exclude=("quits",)) is None
+
+
+def test_a_log_wait_runs_out_of_time_naming_the_log(tmp_path):
+    graph = _graph(tmp_path)
+    graph.start("sleeper", ["-c", "import time; time.sleep(60)"], {})
+    with pytest.raises(LogWaitTimeout, match="sleeper did not log 'ready' within 0.3 s"):
+        graph.wait_for_log("sleeper", "ready", timeout_s=0.3)
+    graph.stop_all(grace_s=2.0)
+
+
+def test_pids_are_written_at_every_start_and_groups_are_stopped(tmp_path):
+    pids_file = tmp_path / "pids.json"
+    graph = GraphProcesses(dict(os.environ), tmp_path / "logs", tmp_path, pids_file)
+    # a node with a child of its own: stopping the node's group stops the child too
+    graph.start("parent", ["-c", "import subprocess, sys, time; "
+                           "c = subprocess.Popen([sys.executable, '-c', 'import time; "
+                           "time.sleep(60)']); print(c.pid, flush=True); time.sleep(60)"], {})
+    assert json.loads(pids_file.read_text()) == {"parent": graph.procs["parent"].pid}
+    graph.start("other", ["-c", "import time; time.sleep(60)"], {})
+    assert set(json.loads(pids_file.read_text())) == {"parent", "other"}
+    graph.wait_for_log("parent", "\n", timeout_s=30.0)
+    child = int((tmp_path / "logs" / "parent.log").read_text())
+
+    graph.stop_all(grace_s=2.0)
+    assert all(p.poll() is not None for p in graph.procs.values())
+    deadline = time.monotonic() + 10
+    while _alive(child) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _alive(child)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie (not yet reaped by init) is gone too
+    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP],
+                         ids=["SIGINT", "SIGTERM", "SIGHUP"])
+def test_stop_signals_become_a_flag_and_an_exit_code(sig):
+    with StopSignals() as signals:
+        signals.check()  # nothing yet
+        os.kill(os.getpid(), sig)
+        with pytest.raises(RunStopped) as stop:
+            signals.check()
+        os.kill(os.getpid(), signal.SIGINT)  # a second signal changes nothing
+        assert signals.received == sig
+    assert signal_exit_code(stop.value.signum) == {signal.SIGINT: 130, signal.SIGTERM: 143,
+                                                   signal.SIGHUP: 129}[sig]
+    assert signal.getsignal(sig) is not signals._on_signal  # handlers put back
+
+
+# --- before anything starts: nothing on disk touched ---------------------------------
+
+
+def test_a_refused_setpoint_leaves_the_old_run_untouched(tmp_path, repo_root):
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "run.mcap").write_bytes(b"old recording")
+    run = SilRun(controller="mpc", setpoint=(1.3, 5.25, 6.0, 1.0), out=old, overwrite=True)
+
+    assert run_sil(run, repo_root) == EXIT_REFUSED
+    assert (old / "run.mcap").read_bytes() == b"old recording"
+    assert sorted(p.name for p in old.iterdir()) == ["run.mcap"]
+
+
+def test_a_non_empty_out_is_refused_without_overwrite(tmp_path, repo_root, capsys):
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "kpis.json").write_text("{}")
+    run = SilRun(controller="mpc", setpoint=NOMINAL_SETPOINT, out=old)
+
+    assert run_sil(run, repo_root) == EXIT_REFUSED
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"sil: --out refused: {old} is not empty (1 entries, e.g. kpis.json); "
+                   f"give a new folder, or --overwrite to replace the run in it"]
+    assert (old / "kpis.json").read_text() == "{}"
+
+
+def _old_run(folder: Path) -> None:
+    (folder / "logs").mkdir(parents=True)
+    for name in ("run.mcap", "kpis.json", "pids.json", "p_cc.png", "logs/plant.log"):
+        (folder / name).write_text("old")
+
+
+def test_overwrite_clears_the_old_runs_files_first(tmp_path):
+    out = tmp_path / "run"
+    _old_run(out)
+
+    prepare_run_folder(out, overwrite=True)
+    assert out.is_dir() and not list(out.iterdir())
+
+
+@pytest.mark.parametrize("foreign", ["notes.txt", "record/", "logs/notes.txt"])
+def test_overwrite_never_deletes_what_no_run_writes(tmp_path, foreign):
+    out = tmp_path / "run"
+    _old_run(out)
+    target = out / foreign.rstrip("/")
+    target.mkdir() if foreign.endswith("/") else target.write_text("mine")
+
+    with pytest.raises(OutputFolderError, match="which no run writes"):
+        prepare_run_folder(out, overwrite=True)
+    assert target.exists() and (out / "run.mcap").exists()
+
+
+def test_an_empty_or_new_out_is_made(tmp_path):
+    (tmp_path / "empty").mkdir()
+    for out in (tmp_path / "empty", tmp_path / "new" / "deeper"):
+        prepare_run_folder(out, overwrite=False)
+        assert out.is_dir()
+
+
+@pytest.mark.parametrize(("make", "match"), [
+    (lambda t: (t / "file").write_text("x") and t / "file", "exists and is not a directory"),
+    (lambda t: (t / "file").write_text("x") and t / "file" / "run", "is a file"),
+    (lambda t: Path("/sys/lpre-sil-test/run"), "cannot be written"),
+], ids=["a-file", "under-a-file", "read-only"])
+def test_an_unusable_out_is_one_error_line(tmp_path, make, match):
+    out = make(tmp_path)
+    with pytest.raises(OutputFolderError, match=match) as err:
+        prepare_run_folder(out, overwrite=False)
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a read-only mode directory")
+def test_a_read_only_folder_is_refused_before_anything_is_made(tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir(mode=0o555)
+    with pytest.raises(OutputFolderError, match="is read-only"):
+        check_output_folder(ro / "run")
+
+
+# --- the scripts' option types ---------------------------------------------------------
+
+
+@pytest.mark.parametrize(("kind", "text", "value"), [
+    (int64, "-1", -1),
+    (int64, str(2**63 - 1), 2**63 - 1),
+    (int64, str(-(2**63)), -(2**63)),
+    (finite_float, "1e300", 1e300),
+    (positive_float, "0.7", 0.7),
+    (nonnegative_float, "0", 0.0),
+    (nonnegative_int, "0", 0),
+    (positive_int, "3", 3),
+    (ros_domain_id, "232", 232),
+    (ros_domain_id, "0", 0),
+], ids=lambda v: v.__name__ if callable(v) else str(v))
+def test_option_types_accept_good_values(kind, text, value):
+    assert kind(text) == value
+
+
+@pytest.mark.parametrize(("kind", "text", "match"), [
+    (int64, str(2**63), "int64"),
+    (int64, str(-(2**63) - 1), "int64"),
+    (int64, "1.5", "an integer"),
+    (finite_float, "nan", "a finite number"),
+    (finite_float, "inf", "a finite number"),
+    (finite_float, "x", "a number"),
+    (positive_float, "0", "> 0"),
+    (positive_float, "-inf", "a finite number"),
+    (nonnegative_float, "-1", ">= 0"),
+    (nonnegative_int, "-1", ">= 0"),
+    (positive_int, "0", ">= 1"),
+    (ros_domain_id, "-1", "0..232"),
+    (ros_domain_id, "233", "0..232"),
+    (float_above(1.5, " s"), "1.5", "> 1.5 s"),
+], ids=lambda v: v.__name__ if callable(v) else str(v))
+def test_option_types_refuse_bad_values(kind, text, match):
+    with pytest.raises(argparse.ArgumentTypeError, match=match):
+        kind(text)
+
+
+@pytest.mark.parametrize(("content", "match"), [
+    (None, "cannot read"),
+    ("root:x:0:0:root:/root:/bin/bash\n", "not a ROS 2 parameters file"),
+    ("lpre_player:\n  rate: 2.0\n", "has no 'ros__parameters' mapping"),
+    ("a: [1, 2\n", "not a YAML file"),
+    (b"\xff\xfe\x00", "cannot read"),
+], ids=["missing", "passwd-like", "no-ros-parameters", "broken-yaml", "binary"])
+def test_a_params_file_that_is_not_one_is_refused(tmp_path, content, match):
+    path = tmp_path / "p.yaml"
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    elif content is not None:
+        path.write_text(content)
+    with pytest.raises(argparse.ArgumentTypeError, match=match):
+        ros_params_file(str(path))
+
+
+def test_a_params_file_is_accepted(tmp_path):
+    path = tmp_path / "p.yaml"
+    path.write_text("/**:\n  ros__parameters:\n    rate: 2.0\n")
+    assert ros_params_file(str(path)) == str(path)
+
+
+def test_the_parser_error_is_one_line_and_exit_2(capsys):
+    parser = ArgumentParser(prog="x.py")
+    parser.add_argument("--seed", type=int64)
+    with pytest.raises(SystemExit) as done:
+        parser.parse_args(["--seed", str(2**64)])
+    assert done.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("x.py: error: argument --seed: ")

@@ -36,6 +36,7 @@ from lpre_controller.bench.operating_points import (
 from lpre_controller.bench.provenance import jsonable, source_revision
 from lpre_plant.evaluation.figures import new_figure, save_figure
 from lpre_plant.model.limits import nominal_limits
+from lpre_plant.output_folder import make_output_folder
 
 __all__ = [
     "CampaignOutcome",
@@ -230,8 +231,10 @@ def run_campaign_report(request: CampaignRequest, out: Path,
 
     on_start(n_runs) is called once the executor is up, on_result(result) as each
     run ends. Raises ControllerError when the executor cannot be made (an
-    unreachable scheduler, a bad worker count).
+    unreachable scheduler, a bad worker count), OutputFolderError when out cannot be
+    created or written (checked first, before any run).
     """
+    make_output_folder(out)
     with local_cluster(request.local_cluster) as address:
         scheduler = request.scheduler if address is None else address
         return _run(request, scheduler, out, on_start, on_result)

@@ -41,6 +41,7 @@ from lpre_controller.bench.comparison_figures import (
 from lpre_controller.bench.executors import make_executor
 from lpre_controller.bench.operating_points import HOLD_FROM_S, OPERATING_POINTS
 from lpre_controller.bench.provenance import jsonable, source_revision
+from lpre_plant.output_folder import make_output_folder
 
 __all__ = [
     "CONTROLLERS",
@@ -247,8 +248,10 @@ def _table_text(results: Results, request: ComparisonRequest, src: Mapping[str, 
 def run_comparison(request: ComparisonRequest, out: Path) -> Comparison:
     """Run every (point, controller) case of request and write the files into out.
 
-    Raises ControllerError when the executor cannot be made.
+    Raises ControllerError when the executor cannot be made, OutputFolderError when
+    out cannot be created or written (checked first, before any case runs).
     """
+    make_output_folder(out)
     specs = [RunSpec(controller=c, setpoint=sp, seed=request.seed, keep_trace=True,
                      start=request.start)
              for sp in OPERATING_POINTS.values() for c in request.controllers]
@@ -293,7 +296,8 @@ def record_cases(cases: Sequence[str], seed: int, out: Path, results: Results, r
         c, _, p = item.partition(":")
         run_dir = out / "record" / f"{c}_{p}"
         cmd = [sys.executable, str(root / "scripts" / "sil.py"), "--controller", c,
-               "--point", p, "--seed", str(seed), "--start", start, "--out", str(run_dir)]
+               "--point", p, "--seed", str(seed), "--start", start, "--out", str(run_dir),
+               "--overwrite"]  # a re-run of the comparison replaces its recorded runs
         if on_start is not None:
             on_start(cmd[1:])
         proc = subprocess.run(cmd, cwd=root, check=False)

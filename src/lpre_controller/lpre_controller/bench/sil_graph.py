@@ -1,15 +1,27 @@
-"""The SIL graph launcher: every node its own process, run, stopped by PID, reported.
+"""The SIL graph launcher: every node its own process, run, supervised, stopped by PID, reported.
 
 `run_sil(run, root)` is what scripts/sil.py (and through it scripts/run_sil.sh)
-does: every process runs on one ROS_DOMAIN_ID (the environment's, else a free
-one reserved for the run) with localhost-only discovery; the recorder, the
+does. First everything it is told is checked, before anything on disk is
+touched: the output folder (`lpre_plant.output_folder.check_run_folder`: a
+run writes into a fresh folder; a folder that is not empty only with
+``overwrite``, which clears the old run's files) and the setpoint (the start
+sequence needs its u_r); a refusal is one line and EXIT_REFUSED. Then every
+process runs on one ROS_DOMAIN_ID (the environment's, else a free one reserved
+for the run) with localhost-only discovery and the run's fresh key
+(`lpre_plant.graph.authentication.RUN_KEY_ENV`); the recorder, the
 preprocessor, the controller, the throttle node (if asked), the conversion and
-the actuator start first, the plant last, once the recorder has the latched
-reference (and the throttle node is ready). The plant runs the continuous
-phase; then every other process is stopped by its PID (SIGINT, then SIGTERM,
-then SIGKILL), the recorder finalises DIR/run.mcap and scripts/report.py writes
-DIR/kpis.json and the plots. Logs of every node go to DIR/logs/, the PIDs to
-DIR/pids.json.
+the actuator start first, the plant last, once the preprocessor has published
+its reference, the recorder has recorded it (and the throttle node is ready).
+
+Supervision: a node that ends before the run's end (the plant's exit 0), with
+any exit code, fails the run at once (polled every 50 ms), naming the node and
+its log; so does a plant that ends with a non-zero code, the time limit, or a
+node that ends badly when stopped. SIGINT, SIGTERM and SIGHUP to the launcher
+stop every node and end it with 128 + the signal's number (`StopSignals`).
+Each node runs in its own session and is stopped by its process group
+(SIGINT, then SIGTERM, then SIGKILL), so the recorder finalises DIR/run.mcap;
+then scripts/report.py writes DIR/kpis.json and the plots. Logs of every node
+go to DIR/logs/NAME.log, the PIDs to DIR/pids.json (rewritten at every start).
 
 The node parameter files are the packages' own (importlib.resources), so the
 launcher finds them in a source tree, a pip install or a colcon install alike;
@@ -19,7 +31,6 @@ the recorder and report scripts are run from `root`/scripts/.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import signal
 import subprocess
@@ -31,15 +42,25 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from lpre_controller.bench.graph_processes import (
+    GraphProcesses,
+    LogWaitTimeout,
+    RunStopped,
+    StopSignals,
+    signal_exit_code,
+)
 from lpre_controller.bench.operating_points import THROTTLE_END_S, Setpoint4, point_setpoint
 from lpre_controller.registry import tuning_file
+from lpre_plant.graph.authentication import RUN_KEY_ENV, new_run_key
 from lpre_plant.graph.contract import TOPIC_REFERENCE
+from lpre_plant.output_folder import OutputFolderError, check_run_folder, prepare_run_folder
 from lpre_preproc.errors import SetpointError
 
 __all__ = [
     "EXIT_FAILED",
     "EXIT_REFUSED",
     "GraphProcesses",
+    "PREPROC_PUBLISHED",
     "SilRun",
     "ros_domain",
     "run_parameters",
@@ -51,8 +72,11 @@ __all__ = [
 
 #: Exit code of a run that failed (a node, the time limit, the report).
 EXIT_FAILED = 1
-#: Exit code of a setpoint the preprocessor refuses, before any process starts.
+#: Exit code of a refused input (a setpoint the preprocessor refuses, an unusable
+#: output folder), before anything on disk is touched and any process starts.
 EXIT_REFUSED = 2
+#: What the preprocessor node logs when it has published its reference.
+PREPROC_PUBLISHED = "reference published"
 
 
 def sil_params_file() -> Path:
@@ -85,6 +109,7 @@ class SilRun:
     timeout_s: float = 120.0
     t_end_s: float | None = None
     throttle: bool = False
+    overwrite: bool = False  # a non-empty out holding an old run: clear its files first
 
     @property
     def mode(self) -> str:
@@ -129,163 +154,153 @@ def ros_domain(env_value: str | None) -> Iterator[int]:
         yield int(d)
 
 
-class GraphProcesses:
-    """The node processes of one run, started and stopped by PID."""
-
-    def __init__(self, env: dict[str, str], logs: Path, cwd: Path) -> None:
-        self.env, self.logs, self.cwd = env, logs, cwd
-        self.procs: dict[str, subprocess.Popen] = {}
-        logs.mkdir(parents=True, exist_ok=True)
-
-    def start(self, name: str, module_or_script: list[str], params: dict[str, object],
-              params_file: Path | None = None) -> None:
-        ros = ["--ros-args"]
-        if params_file is not None:
-            ros += ["--params-file", str(params_file)]
-        for k, v in params.items():
-            ros += ["-p", f"{k}:={json.dumps(v) if isinstance(v, list | tuple) else v}"]
-        cmd = [sys.executable, *module_or_script, *ros]
-        log = open(self.logs / f"{name}.log", "w")  # noqa: SIM115 - closed by the process end
-        self.procs[name] = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                                            cwd=self.cwd, start_new_session=True)
-
-    def stop_all(self, grace_s: float = 5.0) -> None:
-        """Stop every process by its PID, all at once: SIGINT, then SIGTERM, then SIGKILL."""
-        for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
-            alive = [p for p in self.procs.values() if p.poll() is None]
-            for p in alive:
-                with contextlib.suppress(ProcessLookupError):
-                    os.kill(p.pid, sig)
-            deadline = time.monotonic() + wait
-            for p in alive:
-                with contextlib.suppress(subprocess.TimeoutExpired):
-                    p.wait(max(0.0, deadline - time.monotonic()))
-            if all(p.poll() is not None for p in self.procs.values()):
-                return
-
-    def wait_for_log(self, name: str, text: str, timeout_s: float) -> None:
-        """Until the log of process `name` holds `text`; RuntimeError if that process
-        ends or timeout_s passes first."""
-        log = self.logs / f"{name}.log"
-        deadline = time.monotonic() + timeout_s
-        while not (log.exists() and text in log.read_text()):
-            if self.procs[name].poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"{name} did not log {text!r} within {timeout_s} s "
-                                   f"(see {log})")
-            time.sleep(0.05)
-
-    def first_failure(self) -> tuple[str, int] | None:
-        """(name, exit code) of the first process that ended with a non-zero code."""
-        for name, p in self.procs.items():
-            rc = p.poll()
-            if rc is not None and rc != 0:
-                return name, rc
-        return None
-
-
 def _say(text: str, error: bool = False) -> None:
     print(f"sil: {text}", file=sys.stderr if error else sys.stdout, flush=True)
 
 
 def _graph_environment(domain: int) -> dict[str, str]:
+    """The nodes' environment: the run's domain, localhost discovery, Fast DDS and a
+    fresh run key (RUN_KEY_ENV), the same for every node of this run only."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                RMW_IMPLEMENTATION="rmw_fastrtps_cpp", PYTHONUNBUFFERED="1")
+    env[RUN_KEY_ENV] = new_run_key()
     env.pop("ROS_LOCALHOST_ONLY", None)
     return env
 
 
-def _start_nodes(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag: Path) -> None:
+def _start_nodes(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag: Path,
+                 signals: StopSignals) -> None:
     """Every process but the plant, in the order the graph's discovery needs."""
     sil_params = sil_params_file()
+    starts: list[tuple[str, list[str], dict[str, Any], Path | None]] = []
     if run.record:
-        graph.start("recorder", ["scripts/record.py"], {"output": str(bag)})
-    graph.start("preproc", ["-m", "lpre_preproc.preproc_node"], {"setpoint": list(run.setpoint)})
-    graph.start("controller", ["-m", "lpre_controller.controller_node"],
-                {**params, "controller": run.controller}, params_file=tuning_file())
+        starts.append(("recorder", ["scripts/record.py"], {"output": str(bag)}, None))
+    starts.append(("preproc", ["-m", "lpre_preproc.preproc_node"],
+                   {"setpoint": list(run.setpoint)}, None))
+    starts.append(("controller", ["-m", "lpre_controller.controller_node"],
+                   {**params, "controller": run.controller}, tuning_file()))
     if run.throttle:
-        graph.start("throttle", ["-m", "lpre_controller.throttle_node"],
-                    {"subscribers": 2 if run.record else 1})
-    graph.start("conversion", ["-m", "lpre_plant.conversion_node"],
-                {"extra_subscribers": params["extra_subscribers"]}, sil_params)
-    graph.start("actuator", ["-m", "lpre_plant.actuator_node"], params, sil_params)
+        starts.append(("throttle", ["-m", "lpre_controller.throttle_node"],
+                       {"subscribers": 2 if run.record else 1}, None))
+    starts.append(("conversion", ["-m", "lpre_plant.conversion_node"],
+                   params, sil_params))
+    starts.append(("actuator", ["-m", "lpre_plant.actuator_node"], params, sil_params))
+    for name, cmd, node_params, params_file in starts:
+        signals.check()
+        graph.start(name, cmd, node_params, params_file)
 
 
-def _wait_until_heard(graph: GraphProcesses, run: SilRun) -> None:
+def _wait_until_heard(graph: GraphProcesses, run: SilRun, signals: StopSignals,
+                      t0: float) -> None:
     """The plant starts the run once the nodes hear each other, which says nothing
     of the recorder and the preprocessor: on a loaded machine their discovery can
     take seconds, and the run (1 to 2 s) would end before the latched reference is
-    recorded. The throttle node's first setpoints must be heard by the preprocessor
-    (and recorder) too. RuntimeError when a wait fails."""
-    waits = []
+    recorded. The preprocessor must have published its reference, the recorder
+    have recorded it, the throttle node's first setpoints be heard by the
+    preprocessor (and recorder). RuntimeError naming the node when a wait fails."""
+    waits = [("preproc", PREPROC_PUBLISHED,
+              "the preprocessor published no reference")]
     if run.record:
-        waits.append(("recorder", f'"event": "first", "topic": "{TOPIC_REFERENCE}"'))
+        waits.append(("recorder", f'"event": "first", "topic": "{TOPIC_REFERENCE}"',
+                      f"the recorder recorded no {TOPIC_REFERENCE}"))
     if run.throttle:
-        waits.append(("throttle", "ready:"))
-    for name, text in waits:
-        graph.wait_for_log(name, text, run.timeout_s)
+        waits.append(("throttle", "ready:", "the throttle node did not get ready"))
+    for name, text, what in waits:
+        left = max(0.0, run.timeout_s - (time.monotonic() - t0))
+        try:
+            graph.wait_for_log(name, text, left, check=signals.check)
+        except LogWaitTimeout:
+            raise RuntimeError(f"{what} within {run.timeout_s:g} s; "
+                               f"see {graph.log_path(name)}") from None
 
 
-def _run_graph(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag: Path,
-               t0: float) -> int | None:
-    """Start the nodes, the plant last, and watch them until the plant ends, a node
-    fails or the time limit passes; EXIT_FAILED when a readiness wait failed."""
-    _start_nodes(graph, run, params, bag)
-    try:
-        _wait_until_heard(graph, run)
-    except RuntimeError as err:
-        _say(f"{err}; stopping the graph", error=True)
-        return EXIT_FAILED
-    graph.start("plant", ["-m", "lpre_plant.plant_node"],
-                {**params, "ready_state_subscribers": 2 if run.record else 1}, sil_params_file())
+def _watch(graph: GraphProcesses, run: SilRun, signals: StopSignals, t0: float) -> str | None:
+    """Until the plant ends: None when it completed the run, else why the run failed
+    (a node that ended before the run's end, with any code, or the time limit)."""
     plant = graph.procs["plant"]
-    (run.out / "pids.json").write_text(
-        json.dumps({name: p.pid for name, p in graph.procs.items()}, indent=1))
-    while plant.poll() is None:
-        bad = graph.first_failure()
-        if bad or time.monotonic() - t0 > run.timeout_s:
-            why = f"{bad[0]} exited with code {bad[1]}" if bad else "time limit reached"
-            _say(f"{why}; stopping the graph (logs in {run.out}/logs/)")
-            break
+    while True:
+        signals.check()
+        rc = plant.poll()
+        if rc is not None:
+            if rc == 0:
+                return None
+            return f"plant exited with code {rc}; see {graph.log_path('plant')}"
+        gone = graph.ended(exclude=("plant",))
+        if gone is not None:
+            return (f"{gone[0]} exited with code {gone[1]} before the end of the run; "
+                    f"see {graph.log_path(gone[0])}")
+        if time.monotonic() - t0 > run.timeout_s:
+            return (f"the run did not end within {run.timeout_s:g} s (--timeout); "
+                    f"see {graph.log_path('plant')}")
         time.sleep(0.05)
+
+
+def _stop_failures(graph: GraphProcesses, codes_before: dict[str, int | None]) -> str | None:
+    """After stop_all: a node that ended badly when stopped (the recorder's file may
+    not be finalised; a node that needed SIGKILL or printed an error)."""
+    for name, p in graph.procs.items():
+        if codes_before.get(name) is None and p.returncode not in (0, None):
+            return (f"{name} exited with code {p.returncode} when stopped; "
+                    f"see {graph.log_path(name)}")
     return None
 
 
-def run_sil(run: SilRun, root: Path) -> int:
-    """Launch, run, stop and report one SIL run (module docstring); the exit code:
-    0 done, EXIT_FAILED a failed run or report, EXIT_REFUSED a refused setpoint.
-    `root` holds scripts/record.py and scripts/report.py and is every process's cwd."""
+def _run_graph(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag: Path,
+               signals: StopSignals) -> str | None:
+    """Start the nodes, the plant last, and watch them until the plant ends; stop
+    them all; None for a completed run, else why it failed (RunStopped on a signal)."""
+    t0 = time.monotonic()
+    failure: str | None = None
+    try:
+        _start_nodes(graph, run, params, bag, signals)
+        try:
+            _wait_until_heard(graph, run, signals, t0)
+        except RuntimeError as err:
+            failure = str(err)
+        if failure is None:
+            graph.start("plant", ["-m", "lpre_plant.plant_node"],
+                        {**params, "ready_state_subscribers": 2 if run.record else 1},
+                        sil_params_file())
+            failure = _watch(graph, run, signals, t0)
+            if failure is None:
+                _say(f"run complete, {time.monotonic() - t0:.1f} s wall from launch")
+    finally:
+        codes = {name: p.poll() for name, p in graph.procs.items()}
+        graph.stop_all()
+    return failure or _stop_failures(graph, codes)
+
+
+def _report(bag: Path, out: Path, root: Path, signals: StopSignals) -> int:
+    """scripts/report.py in its own session, stopped by PID on a stop signal."""
+    rep = subprocess.Popen([sys.executable, "scripts/report.py", str(bag), "--out", str(out)],
+                           cwd=root, start_new_session=True)
+    try:
+        while rep.poll() is None:
+            signals.check()
+            time.sleep(0.05)
+    finally:
+        if rep.poll() is None:
+            os.killpg(rep.pid, signal.SIGTERM)
+            rep.wait()
+    return rep.returncode
+
+
+def _launch(run: SilRun, root: Path, params: dict[str, Any], signals: StopSignals) -> int:
     out = run.out
-    out.mkdir(parents=True, exist_ok=True)
     bag = out / "run.mcap"
-    if bag.exists():
-        bag.unlink()
     with ros_domain(os.environ.get("ROS_DOMAIN_ID")) as dom:
         _say(f"controller {run.controller}, setpoint {run.setpoint}, seed {run.seed}, "
              f"{run.mode}, ROS_DOMAIN_ID {dom}, output {out}/")
-        graph = GraphProcesses(_graph_environment(dom), out / "logs", root)
-        try:
-            params = run_parameters(run)
-        except SetpointError as err:  # refused before any process starts
-            _say(f"setpoint {run.setpoint} refused: {err}", error=True)
-            return EXIT_REFUSED
-        t0 = time.monotonic()
-        try:
-            failed = _run_graph(graph, run, params, bag, t0)
-            if failed is not None:
-                return failed
-            wall = time.monotonic() - t0
-        finally:
-            graph.stop_all()
-    rc = graph.procs["plant"].returncode
-    _say(f"plant exit code {rc}, {wall:.1f} s wall from launch to the end of the run")
-    if rc != 0:
-        print(f"sil: the run failed; see {out}/logs/plant.log", file=sys.stderr)
+        graph = GraphProcesses(_graph_environment(dom), out / "logs", root, out / "pids.json")
+        failure = _run_graph(graph, run, params, bag, signals)
+    if failure is not None:
+        _say(f"the run failed: {failure}", error=True)
         return EXIT_FAILED
+    signals.check()
     if run.record and run.report:
-        rep = subprocess.run([sys.executable, "scripts/report.py", str(bag), "--out", str(out)],
-                             cwd=root)
-        if rep.returncode != 0:
-            print("sil: report failed", file=sys.stderr)
+        if _report(bag, out, root, signals) != 0:
+            _say("the run completed but scripts/report.py failed (its message is above)",
+                 error=True)
             return EXIT_FAILED
     if not run.record:
         _say(f"done (not recorded); logs in {out}/logs/")
@@ -294,3 +309,34 @@ def run_sil(run: SilRun, root: Path) -> int:
     else:
         _say(f"recording {bag}; KPIs {out / 'kpis.json'}; plots {out}/*.png")
     return 0
+
+
+def run_sil(run: SilRun, root: Path) -> int:
+    """Launch, run, stop and report one SIL run (module docstring); the exit code:
+    0 done, EXIT_FAILED a failed run or report, EXIT_REFUSED a refused setpoint or
+    output folder (nothing on disk touched), 128 + N when stopped by signal N
+    (SIGINT 130, SIGTERM 143, SIGHUP 129; every node stopped, the recording
+    finalised). `root` holds scripts/record.py and scripts/report.py and is every
+    process's cwd."""
+    with StopSignals() as signals:
+        try:
+            try:
+                check_run_folder(run.out, run.overwrite)
+                params = run_parameters(run)
+            except OutputFolderError as err:
+                _say(f"--out refused: {err}", error=True)
+                return EXIT_REFUSED
+            except SetpointError as err:
+                _say(f"setpoint {run.setpoint} refused: {err}", error=True)
+                return EXIT_REFUSED
+            signals.check()
+            try:
+                prepare_run_folder(run.out, run.overwrite)
+            except OutputFolderError as err:
+                _say(f"--out refused: {err}", error=True)
+                return EXIT_REFUSED
+            return _launch(run, root, params, signals)
+        except RunStopped as stop:
+            _say(f"stopped by {signal.Signals(stop.signum).name}: every node stopped, the run "
+                 f"is incomplete (logs and any recording in {run.out}/)", error=True)
+            return signal_exit_code(stop.signum)

@@ -1,0 +1,160 @@
+"""The node processes of one SIL run: started each in its own session, watched,
+stopped by process group, never by name; and the launcher's own stop signals.
+
+Every node is started with ``start_new_session=True``, so its PID is also its
+process group and a terminal's Ctrl-C reaches only the launcher, which then
+stops the graph in order (`GraphProcesses.stop_all`: SIGINT, SIGTERM, SIGKILL
+to each group). `StopSignals` turns SIGINT, SIGTERM and SIGHUP to the
+launcher into a flag the launcher's loops check, so a stop signal never
+interrupts the stopping itself and never prints a traceback.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from types import FrameType, TracebackType
+from typing import Any
+
+__all__ = ["GraphProcesses", "LogWaitTimeout", "RunStopped", "STOP_SIGNALS", "StopSignals",
+           "signal_exit_code"]
+
+#: The signals that stop the launcher (and so the graph): Ctrl-C, kill, a closed terminal.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def signal_exit_code(signum: int) -> int:
+    """The shell's code for a process ended by signum: 128 + its number (130, 143, 129)."""
+    return 128 + int(signum)
+
+
+class LogWaitTimeout(RuntimeError):
+    """`GraphProcesses.wait_for_log` ran out of time (every process still running)."""
+
+
+class RunStopped(Exception):
+    """The launcher was asked to stop (a STOP_SIGNALS signal) while it waited."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        super().__init__(signal.Signals(signum).name)
+
+
+class StopSignals:
+    """While active, SIGINT, SIGTERM and SIGHUP set `received` (the first one wins)."""
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+        self._old: dict[int, Any] = {}
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        if self.received is None:
+            self.received = signum
+
+    def check(self) -> None:
+        """RunStopped once a stop signal has come."""
+        if self.received is not None:
+            raise RunStopped(self.received)
+
+    def __enter__(self) -> StopSignals:
+        for sig in STOP_SIGNALS:
+            self._old[sig] = signal.signal(sig, self._on_signal)
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, err: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+class GraphProcesses:
+    """The node processes of one run, started and stopped by PID (process group)."""
+
+    def __init__(self, env: dict[str, str], logs: Path, cwd: Path,
+                 pids_file: Path | None = None) -> None:
+        """pids_file: rewritten with {name: pid} after every start."""
+        self.env, self.logs, self.cwd, self.pids_file = env, logs, cwd, pids_file
+        self.procs: dict[str, subprocess.Popen] = {}
+        logs.mkdir(parents=True, exist_ok=True)
+
+    def log_path(self, name: str) -> Path:
+        return self.logs / f"{name}.log"
+
+    def start(self, name: str, module_or_script: list[str], params: dict[str, object],
+              params_file: Path | None = None) -> None:
+        ros = ["--ros-args"]
+        if params_file is not None:
+            ros += ["--params-file", str(params_file)]
+        for k, v in params.items():
+            ros += ["-p", f"{k}:={json.dumps(v) if isinstance(v, list | tuple) else v}"]
+        cmd = [sys.executable, *module_or_script, *ros]
+        with open(self.log_path(name), "w") as log:  # the child keeps its own descriptor
+            self.procs[name] = subprocess.Popen(cmd, env=self.env, stdout=log,
+                                                stderr=subprocess.STDOUT, cwd=self.cwd,
+                                                start_new_session=True)
+        if self.pids_file is not None:
+            self.pids_file.write_text(
+                json.dumps({n: p.pid for n, p in self.procs.items()}, indent=1))
+
+    def _signal(self, proc: subprocess.Popen, sig: int) -> None:
+        """sig to proc's process group (its session), only while proc is not reaped."""
+        if proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(proc.pid, sig)
+
+    def stop_all(self, grace_s: float = 5.0) -> None:
+        """Stop every process by its group, all at once: SIGINT, then SIGTERM, then SIGKILL."""
+        for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+            alive = [p for p in self.procs.values() if p.poll() is None]
+            for p in alive:
+                self._signal(p, sig)
+            deadline = time.monotonic() + wait
+            for p in alive:
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    p.wait(max(0.0, deadline - time.monotonic()))
+            if all(p.poll() is not None for p in self.procs.values()):
+                return
+
+    def ended(self, exclude: tuple[str, ...] = ()) -> tuple[str, int] | None:
+        """(name, exit code) of the first process, not in exclude, that has ended."""
+        for name, p in self.procs.items():
+            rc = p.poll()
+            if name not in exclude and rc is not None:
+                return name, rc
+        return None
+
+    def log_has(self, name: str, text: str) -> bool:
+        log = self.log_path(name)
+        return log.exists() and text in log.read_text(errors="replace")
+
+    def wait_for_log(self, name: str, text: str, timeout_s: float,
+                     check: Callable[[], None] | None = None) -> None:
+        """Until the log of process `name` holds `text`; RuntimeError if any process
+        ends or timeout_s passes first. check() is called on every poll (it may raise)."""
+        deadline = time.monotonic() + timeout_s
+        while not self.log_has(name, text):
+            if check is not None:
+                check()
+            gone = self.ended()
+            if gone is not None:
+                raise RuntimeError(f"{gone[0]} exited with code {gone[1]} before the run "
+                                   f"started; see {self.log_path(gone[0])}")
+            if time.monotonic() > deadline:
+                raise LogWaitTimeout(f"{name} did not log {text!r} within {timeout_s} s "
+                                   f"(see {self.log_path(name)})")
+            time.sleep(0.05)
+
+    def first_failure(self) -> tuple[str, int] | None:
+        """(name, exit code) of the first process that ended with a non-zero code."""
+        for name, p in self.procs.items():
+            rc = p.poll()
+            if rc is not None and rc != 0:
+                return name, rc
+        return None
