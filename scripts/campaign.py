@@ -33,7 +33,7 @@ from lpre_controller.bench.campaign_report import (
 )
 from lpre_controller.bench.operating_points import NOMINAL_SETPOINT, RUN_END_S, RUN_START_S
 from lpre_controller.errors import ControllerError
-from lpre_plant.cli_types import (
+from lpre_plant.cli.arg_types import (
     INT64_MAX,
     ArgumentParser,
     finite_float,
@@ -43,7 +43,7 @@ from lpre_plant.cli_types import (
     positive_float,
     positive_int,
 )
-from lpre_plant.output_folder import OutputFolderError
+from lpre_plant.errors import OutputFolderError
 
 CONTROLLERS = ("mpc", "pid", "lqr", "ol")
 

@@ -39,8 +39,8 @@ from lpre_controller.bench.comparison import (
 )
 from lpre_controller.bench.operating_points import POINT_NAMES
 from lpre_controller.errors import ControllerError
-from lpre_plant.cli_types import ArgumentParser, int64, output_folder, positive_int
-from lpre_plant.output_folder import OutputFolderError
+from lpre_plant.cli.arg_types import ArgumentParser, int64, output_folder, positive_int
+from lpre_plant.errors import OutputFolderError
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -24,7 +24,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from lpre_plant.cli_types import (
+from lpre_plant.cli.arg_types import (
     ArgumentParser,
     nonnegative_float,
     nonnegative_int,

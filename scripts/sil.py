@@ -29,7 +29,7 @@ from pathlib import Path
 from lpre_controller.bench.operating_points import POINT_NAMES, RUN_START_S
 from lpre_controller.bench.sil_graph import SilRun, run_setpoint, run_sil
 from lpre_controller.registry import ControllerKind
-from lpre_plant.cli_types import (
+from lpre_plant.cli.arg_types import (
     ArgumentParser,
     float_above,
     int64,

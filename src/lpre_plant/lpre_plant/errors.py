@@ -8,6 +8,7 @@ error sensibly.
 """
 
 __all__ = [
+    "OutputFolderError",
     "EquilibriumError",
     "IntegrationError",
     "KpiError",
@@ -68,3 +69,8 @@ class RecordingError(LprePlantError, RuntimeError):
     file that is not a rosbag2-style MCAP, a truncated file read without
     ``allow_truncated``, or a topic that the recording does not hold.
     """
+
+
+class OutputFolderError(LprePlantError, ValueError):
+    """An output folder that cannot be used (a file, unwritable, or holding another run);
+    the message is one line."""

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from lpre_controller.bench.graph_processes import (
+    GraphProcesses,
     LogWaitTimeout,
     RunStopped,
     StopSignals,
@@ -23,14 +24,13 @@ from lpre_controller.bench.graph_processes import (
 from lpre_controller.bench.operating_points import NOMINAL_SETPOINT, THROTTLE_END_S
 from lpre_controller.bench.sil_graph import (
     EXIT_REFUSED,
-    GraphProcesses,
     SilRun,
     run_parameters,
     run_setpoint,
     run_sil,
     sil_params_file,
 )
-from lpre_plant.cli_types import (
+from lpre_plant.cli.arg_types import (
     ArgumentParser,
     finite_float,
     float_above,
@@ -42,11 +42,8 @@ from lpre_plant.cli_types import (
     ros_domain_id,
     ros_params_file,
 )
-from lpre_plant.output_folder import (
-    OutputFolderError,
-    check_output_folder,
-    prepare_run_folder,
-)
+from lpre_plant.cli.output_folder import check_output_folder, prepare_run_folder
+from lpre_plant.errors import OutputFolderError
 from lpre_preproc.errors import SetpointError
 
 

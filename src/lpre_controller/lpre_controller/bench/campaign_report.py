@@ -34,9 +34,9 @@ from lpre_controller.bench.operating_points import (
     Setpoint4,
 )
 from lpre_controller.bench.provenance import jsonable, source_revision
+from lpre_plant.cli.output_folder import make_output_folder
 from lpre_plant.evaluation.figures import new_figure, save_figure
 from lpre_plant.model.limits import nominal_limits
-from lpre_plant.output_folder import make_output_folder
 
 __all__ = [
     "CampaignOutcome",

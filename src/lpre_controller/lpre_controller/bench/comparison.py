@@ -41,7 +41,7 @@ from lpre_controller.bench.comparison_figures import (
 from lpre_controller.bench.executors import make_executor
 from lpre_controller.bench.operating_points import HOLD_FROM_S, OPERATING_POINTS
 from lpre_controller.bench.provenance import jsonable, source_revision
-from lpre_plant.output_folder import make_output_folder
+from lpre_plant.cli.output_folder import make_output_folder
 
 __all__ = [
     "CONTROLLERS",

@@ -2,7 +2,7 @@
 
 `run_sil(run, root)` is what scripts/sil.py (and through it scripts/run_sil.sh)
 does. First everything it is told is checked, before anything on disk is
-touched: the output folder (`lpre_plant.output_folder.check_run_folder`: a
+touched: the output folder (`lpre_plant.cli.output_folder.check_run_folder`: a
 run writes into a fresh folder; a folder that is not empty only with
 ``overwrite``, which clears the old run's files) and the setpoint (the start
 sequence needs its u_r); a refusal is one line and EXIT_REFUSED. Then every
@@ -51,15 +51,15 @@ from lpre_controller.bench.graph_processes import (
 )
 from lpre_controller.bench.operating_points import THROTTLE_END_S, Setpoint4, point_setpoint
 from lpre_controller.registry import tuning_file
+from lpre_plant.cli.output_folder import check_run_folder, prepare_run_folder
+from lpre_plant.errors import OutputFolderError
 from lpre_plant.graph.authentication import RUN_KEY_ENV, new_run_key
 from lpre_plant.graph.contract import TOPIC_REFERENCE
-from lpre_plant.output_folder import OutputFolderError, check_run_folder, prepare_run_folder
 from lpre_preproc.errors import SetpointError
 
 __all__ = [
     "EXIT_FAILED",
     "EXIT_REFUSED",
-    "GraphProcesses",
     "PREPROC_PUBLISHED",
     "SilRun",
     "ros_domain",

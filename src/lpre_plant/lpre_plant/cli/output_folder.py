@@ -21,8 +21,9 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from lpre_plant.errors import OutputFolderError
+
 __all__ = [
-    "OutputFolderError",
     "RUN_FILES",
     "check_output_folder",
     "check_run_folder",
@@ -33,10 +34,6 @@ __all__ = [
 
 #: What one SIL run writes into its folder, besides its plots (*.png).
 RUN_FILES = ("run.mcap", "kpis.json", "pids.json", "logs")
-
-
-class OutputFolderError(ValueError):
-    """An output folder that cannot be used; the message is one line."""
 
 
 def check_output_folder(path: Path) -> None:

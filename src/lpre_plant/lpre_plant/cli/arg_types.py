@@ -22,7 +22,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import NoReturn
 
-from lpre_plant.output_folder import OutputFolderError, check_output_folder
+from lpre_plant.cli.output_folder import check_output_folder
+from lpre_plant.errors import OutputFolderError
 
 __all__ = [
     "ArgumentParser",
