@@ -301,6 +301,7 @@ class LQRSettings(_FromDict):
     The augmented state is (dx, z) with z_{k+1} = z_k + dt K_I (y_k - y_r) for the
     four tracked quantities y = (p_CC, MR_CC, MR_GG, MR_PI) written linearly in
     the flows (`lqr.py`); the cost is sum (dx'Q dx + z'S z + du'R du) dt.
+    With `offset_free` it regulates to the MPC's disturbance-corrected target.
     Constraints are unknown to it: its command is only clipped to the section
     bounds and the rate limits.
     """
@@ -310,6 +311,13 @@ class LQRSettings(_FromDict):
     r_diag: tuple[float, ...] = _R_DEFAULT
     s_diag: tuple[float, ...] = (100.0, 100.0, 100.0, 100.0)  # on (p_CC, MR_CC, MR_GG, MR_PI)
     k_i_diag_1_s: tuple[float, ...] = (5.0, 5.0, 5.0, 5.0)
+    # The MPC's offset-free correction (mpc/offset_free.py), same fields and
+    # defaults as MPCSettings; off by default (the LQR as before).
+    offset_free: bool = False
+    offset_free_gain: float = 0.05
+    offset_free_max_shift: float = 1.0
+    offset_free_gate: float = 0.1
+    offset_free_gate_s: float = 0.1
 
     def __post_init__(self) -> None:
         _set(self, "dt_s", _scalar("dt_s", self.dt_s, hi=1.0))
@@ -319,6 +327,15 @@ class LQRSettings(_FromDict):
         _set(self, "s_diag", _vector("s_diag", self.s_diag, 4, positive=True))
         _set(self, "k_i_diag_1_s", _vector("k_i_diag_1_s", self.k_i_diag_1_s, 4,
                                            positive=True))
+        if not isinstance(self.offset_free, bool):
+            raise ControllerError(f"offset_free: expected a bool, got {self.offset_free!r}")
+        _set(self, "offset_free_gain", _scalar("offset_free_gain", self.offset_free_gain,
+                                               hi=1.0))
+        _set(self, "offset_free_max_shift", _scalar("offset_free_max_shift",
+                                                    self.offset_free_max_shift))
+        _set(self, "offset_free_gate", _scalar("offset_free_gate", self.offset_free_gate))
+        _set(self, "offset_free_gate_s", _scalar("offset_free_gate_s", self.offset_free_gate_s,
+                                                 lo_open=False))
 
 
 
@@ -339,6 +356,10 @@ class PIDSettings(_FromDict):
     td_s: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     derivative_filter_s: float = 0.02  # first-order filter time constant of the D term
     antiwindup_s: float = 0.05  # back-calculation time constant T_t
+    # Static decoupler D = G^-1 diag(G) of the paired 4 x 4 steady-state gain G,
+    # between the loops and the valves (pid.py): each loop sees only its own
+    # steady-state gain. False: the plain decentralised loops.
+    decoupler: bool = False
 
     def __post_init__(self) -> None:
         _set(self, "dt_s", _scalar("dt_s", self.dt_s, hi=1.0))
@@ -348,6 +369,8 @@ class PIDSettings(_FromDict):
         _set(self, "derivative_filter_s", _scalar("derivative_filter_s",
                                                   self.derivative_filter_s))
         _set(self, "antiwindup_s", _scalar("antiwindup_s", self.antiwindup_s))
+        if not isinstance(self.decoupler, bool):
+            raise ControllerError(f"decoupler: expected a bool, got {self.decoupler!r}")
 
 
 

@@ -12,6 +12,13 @@ and for which the Riccati equation has no solution. The command
 is clipped to the section bounds and rate limits; the integrators hold while
 any channel is clipped (conditional integration, anti-windup). It knows
 nothing of the state constraints.
+
+With `offset_free` the MPC's correction is reused as it is
+(`mpc.offset_free.OffsetFreeEstimator`, same settings, same gate): the
+filtered disturbance estimate gives the steady-state target (dx_s, du_s),
+the LQR regulates dx - dx_s and adds du_s to its command, and the
+integrators integrate C_y (dx - dx_s), the error against the target, as the
+MPC's do.
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ import scipy.linalg
 from lpre_controller.baselines.base import BaselineBase
 from lpre_controller.errors import SolverError
 from lpre_controller.linear import LinearModel, linearise, setpoint_rows
+from lpre_controller.mpc.offset_free import OffsetFreeEstimator, TargetShift
 from lpre_controller.settings import N_U, N_X, LQRSettings
 
 _N_I = 4  # integral states: p_CC, MR_CC, MR_GG, MR_PI
@@ -67,22 +75,38 @@ class LQRController(BaselineBase):
         self.gain = np.zeros((N_U, N_X + _N_I))
         self._c_y = np.zeros((_N_I, N_X))
         self._dx = np.zeros(N_X)
+        self._estimator: OffsetFreeEstimator | None = None
+        self.last_target: TargetShift | None = None
 
     def _on_reset(self) -> None:
-        self.lin = linearise(self.model, self.x_r, self.u_r, self.settings.dt_s)
+        st = self.settings
+        self.lin = linearise(self.model, self.x_r, self.u_r, st.dt_s)
         self._c_y = setpoint_rows(self.model.scaling, self.x_r)
-        self.gain = lqr_integral_gain(self.lin, self._c_y, self.settings)
+        self.gain = lqr_integral_gain(self.lin, self._c_y, st)
         self._z = np.zeros(_N_I)
+        self._estimator = None
+        if st.offset_free:
+            self._estimator = OffsetFreeEstimator(
+                self.lin, self._c_y, st.offset_free_gain, st.offset_free_max_shift,
+                st.offset_free_gate, self.inputs.u_min, self.inputs.u_max,
+                max(1, round(st.offset_free_gate_s / st.dt_s)))
 
     @property
     def integral_state(self) -> np.ndarray:
         return self._z.copy()
 
     def _command(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
-        self._dx = dx
-        return self.u_r + self.gain @ np.concatenate([dx, self._z])
+        if self._estimator is None:
+            self._dx = dx
+            return self.u_r + self.gain @ np.concatenate([dx, self._z])
+        shift = self._estimator.update(x)
+        self.last_target = shift
+        self._dx = dx - shift.dx_s
+        return self.u_r + shift.du_s + self.gain @ np.concatenate([self._dx, self._z])
 
     def _after_limit(self, x: np.ndarray, u: np.ndarray) -> None:
+        if self._estimator is not None:
+            self._estimator.record_command(u)
         if not np.any(self._clipped):
             self._z = self._z + self.settings.dt_s * np.asarray(self.settings.k_i_diag_1_s) \
                 * (self._c_y @ self._dx)

@@ -17,7 +17,15 @@ The RGA diagonal of this pairing is (0.44, 6.87, 0.45, 6.11) at p_CC = 1,
 low-gain integral loop G diag(1/g_ii) has eigenvalues in the right half plane
 throughout (min real part 0.08): decentralised integral control is possible.
 MR_CC <- VCO and MR_PI <- VGC, tried first, give RGA elements of -22 and
-drift to saturation (docs/controllers.md).
+drift to saturation (docs/controllers.md). Of all 120 structures (held valve,
+pairing) the one with the RGA diagonal closest to one (VCH held: p_CC <- VCO,
+MR_CC <- VGH, MR_GG <- VGC, MR_PI <- VGO) has an eigenvalue of G diag(1/g_ii)
+near -5 at the three points (not integral-controllable), so this pairing is
+kept. Its slow direction (eigenvalue 0.08 against up to 1.8) is removed by the
+static decoupler `decoupler` (in use): D = G_p^{-1} diag(G_p) of the paired
+4 x 4 steady-state gain G_p between the loops' outputs and the valves, so each
+loop sees only its own steady-state gain; back-calculation maps the clipped
+part back to the loops through D^{-1}.
 
 Errors are written linearly in the dimensional flows (`setpoint_rows`) so
 that they stay finite at the low flows of the start of the continuous phase.
@@ -68,6 +76,7 @@ class PIDController(BaselineBase):
         self._d_prev = np.zeros(4)
         self._u_unclipped = np.zeros(N_U)
         self._e = np.zeros(4)
+        self._dec: np.ndarray | None = None  # static decoupler (settings.decoupler)
 
     def _on_reset(self) -> None:
         st = self.settings
@@ -79,6 +88,11 @@ class PIDController(BaselineBase):
             raise ControllerError(f"PID: a paired channel has no steady-state gain: {g}")
         # e = r - y, so the controller gain carries the sign of the plant gain
         self.kp = np.asarray(st.loop_gain) / np.abs(g) * np.sign(g)
+        self._dec = None
+        if st.decoupler:
+            cols = [j for _, j in PAIRING]
+            g_sq = self._c @ dc[:, cols]  # rows: loops, columns: their paired valves
+            self._dec = np.linalg.solve(g_sq, np.diag(np.diag(g_sq)))
         self._integ = np.zeros(4)
         self._y_filt = self._c @ self.x_r
         self._d_prev = np.zeros(4)
@@ -93,15 +107,23 @@ class PIDController(BaselineBase):
         d = -self.kp * np.asarray(st.td_s) * (y_f - self._y_filt) / st.dt_s
         self._y_filt = y_f
         u = self.u_r.copy()
-        for i, (_, j) in enumerate(PAIRING):
-            u[j] += self.kp[i] * e[i] + self._integ[i] + d[i]
+        v = self.kp * e + self._integ + d  # the loops' outputs
+        if self._dec is None:
+            for i, (_, j) in enumerate(PAIRING):
+                u[j] += v[i]
+        else:
+            u[[j for _, j in PAIRING]] += self._dec @ v
         self._u_unclipped = u
         return u
 
     def _after_limit(self, x: np.ndarray, u: np.ndarray) -> None:
         st = self.settings
-        for i, (_, j) in enumerate(PAIRING):
-            back = (u[j] - self._u_unclipped[j]) / st.antiwindup_s
+        cols = [j for _, j in PAIRING]
+        excess = u[cols] - self._u_unclipped[cols]  # what the limits took off, per valve
+        if self._dec is not None:  # back to the loops' outputs
+            excess = np.linalg.solve(self._dec, excess)
+        for i in range(len(PAIRING)):
+            back = excess[i] / st.antiwindup_s
             self._integ[i] += st.dt_s * (self.kp[i] * self._e[i] / st.ti_s[i] + back)
 
 

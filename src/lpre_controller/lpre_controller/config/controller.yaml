@@ -2,9 +2,10 @@
 # Read by the controller node (--params-file, scripts/sil.py passes it) and by
 # lpre_controller.registry.build_controller for in-process runs, campaigns and
 # tests. Keys are the fields of lpre_controller.settings (units in the names;
-# non-dimensional otherwise). The MPC weights q_diag, r_diag and k_i_diag_1_s
-# are written here by scripts/tune_mpc.py (Gaussian-process optimisation of
-# closed-loop KPIs); the rest are the settings' documented defaults.
+# non-dimensional otherwise). The MPC and LQR weights q_diag, r_diag and
+# k_i_diag_1_s and the PID's loop_gain and ti_s are written here by
+# scripts/tune.py --controller {mpc,lqr,pid} (Gaussian-process optimisation of
+# closed-loop KPIs, docs/controllers.md); the rest are the settings' defaults.
 lpre_controller:
   ros__parameters:
     controller: mpc
@@ -41,7 +42,7 @@ lpre_controller:
       # transient; 4 % is never reached on some dispersed engines at 0.7, and
       # learning from the first step raised the nominal overshoot).
       # These were chosen with the earlier plant and start (commit 898c6b1)
-      # and kept: scripts/tune_mpc.py tunes the weights above with them on.
+      # and kept: scripts/tune.py tunes the weights above with them on.
       offset_free: true
       offset_free_gain: 0.05
       offset_free_max_shift: 1.0
@@ -49,15 +50,26 @@ lpre_controller:
       offset_free_gate_s: 0.1
     pid:
       dt_s: 0.01
-      loop_gain: [0.3, 0.3, 0.3, 0.3]
+      loop_gain: [1.0, 1.0, 1.0, 1.0]
       ti_s: [0.08, 0.08, 0.08, 0.08]
       td_s: [0.0, 0.0, 0.0, 0.0]
       derivative_filter_s: 0.02
       antiwindup_s: 0.05
+      # Static decoupler of the paired steady-state gain (pid.py; the search on
+      # the plain decentralised loops and the decoupled one are in
+      # docs/controllers.md, "Tuning the baselines").
+      decoupler: true
     lqr:
       dt_s: 0.01
-      q_diag: [1.0, 1.0, 20.0, 1.0, 0.1, 0.1, 0.1, 5.0, 5.0, 5.0, 5.0, 0.1]
-      r_diag: [1.0, 1.0, 1.0, 1.0, 1.0]
+      q_diag: [43.8531, 43.8531, 20000.0, 1000.0, 100.0, 100.0, 100.0, 5000.0, 5000.0, 5000.0, 5000.0, 100.0]
+      r_diag: [1000.0, 1000.0, 1000.0, 1000.0, 1000.0]
       s_diag: [100.0, 100.0, 100.0, 100.0]
-      k_i_diag_1_s: [5.0, 5.0, 5.0, 5.0]
+      k_i_diag_1_s: [0.05, 0.05, 0.05, 0.05]
+      # The MPC's offset-free correction with the MPC's settings (lqr.py;
+      # docs/controllers.md, "Tuning the baselines").
+      offset_free: true
+      offset_free_gain: 0.05
+      offset_free_max_shift: 1.0
+      offset_free_gate: 0.1
+      offset_free_gate_s: 0.1
     ol: {dt_s: 0.01, rate_limited: true}
