@@ -12,7 +12,7 @@ usage() {
 usage: $PROG [--controller {mpc,pid,lqr,ol}]
              [--point {nominal,minimum,maximum} | --setpoint P_CC MR_PI MR_CC MR_GG]
              [--seed N] [--start {reference,nominal}] [--throttle] [--realtime]
-             [--out DIR [--overwrite]]
+             [--out DIR [--overwrite]] [--allow-foreign-publishers]
 
 One closed-loop software-in-the-loop run of the engine start-up: plant,
 actuator, conversion, preprocessor and controller as separate ROS 2
@@ -45,6 +45,11 @@ options:
   --overwrite           DIR may hold an old run: its files (run.mcap,
                         kpis.json, plots, logs/, pids.json) are removed first;
                         a DIR holding anything else is still refused
+  --allow-foreign-publishers
+                        go on when a node that is not the topic's owner
+                        publishes on an input topic (it is named; the nodes
+                        drop its messages, which carry no valid code);
+                        default: a lockstep run fails naming it
   -h, --help            show this help and exit
 
 Options taking one value also accept --option=value.
@@ -88,6 +93,7 @@ start="reference"
 throttle=0
 realtime=0
 overwrite=0
+allow_foreign=0
 out=""
 
 while [ "$#" -gt 0 ]; do
@@ -156,6 +162,9 @@ while [ "$#" -gt 0 ]; do
         --overwrite)
             overwrite=1
             ;;
+        --allow-foreign-publishers)
+            allow_foreign=1
+            ;;
         *)
             die_usage "unrecognised argument '$arg'"
             ;;
@@ -183,6 +192,7 @@ mode_args=()
 [ "$realtime" -eq 0 ] || mode_args=(--realtime)
 [ "$throttle" -eq 0 ] || mode_args+=(--throttle)
 [ "$overwrite" -eq 0 ] || mode_args+=(--overwrite)
+[ "$allow_foreign" -eq 0 ] || mode_args+=(--allow-foreign-publishers)
 if [ "${#setpoint[@]}" -gt 0 ]; then
     target_args=(--setpoint "${setpoint[@]}")
 else

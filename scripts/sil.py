@@ -12,8 +12,9 @@ process is stopped by its PID (SIGINT, then SIGTERM, then SIGKILL), the
 recorder finalises DIR/run.mcap and scripts/report.py writes DIR/kpis.json
 and the plots. Logs of every node go to DIR/logs/. DIR must be new or empty
 (--overwrite: replace the old run in it). A node that ends before the run's
-end fails the run, naming it. The launcher itself is
-`lpre_controller.bench.sil_graph.run_sil`.
+end fails the run, naming it; so does, in lockstep, a publisher of an input topic that
+is not its owner (--allow-foreign-publishers: named, and the run goes on). The
+launcher itself is `lpre_controller.bench.sil_graph.run_sil`.
 
 Exit status: 0 done, 1 the run or its report failed, 2 a bad option, a refused
 setpoint or output folder, 128 + N stopped by signal N (130 SIGINT, 143
@@ -65,6 +66,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--throttle", action="store_true",
                     help="after the start-up, play the default throttle profile on "
                          "/lpre/setpoint (lpre_controller.throttle_node)")
+    ap.add_argument("--allow-foreign-publishers", action="store_true",
+                    help="go on when a node outside the graph publishes on an input topic "
+                         "(the keyed nodes drop its messages); default: the run fails")
     return ap.parse_args(argv)
 
 
@@ -74,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
                  out=args.out, seed=args.seed, start=args.start, realtime=args.realtime,
                  record=not args.no_record, report=not args.no_report,
                  timeout_s=args.timeout, t_end_s=args.t_end, throttle=args.throttle,
-                 overwrite=args.overwrite)
+                 overwrite=args.overwrite, allow_foreign=args.allow_foreign_publishers)
     return run_sil(run, ROOT)
 
 

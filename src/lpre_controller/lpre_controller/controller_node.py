@@ -2,7 +2,8 @@
 
 Subscribes /lpre/reference (latched) and, once it holds a reference,
 /lpre/state; publishes /lpre/valve_sections_cmd and /lpre/controller_status
-stamped with the state's time.
+stamped with the state's time (the status's last element, reference_t, is the stamp
+of the reference the step used).
 
 * lockstep (default): it answers every /lpre/state stamped at a control tick.
 * realtime: it samples the state stream on simulation time: at each 10 ms
@@ -97,6 +98,7 @@ class ControllerNode(Node):
         self.pub_cmd = vector_publisher(self, itf.TOPIC_SECTIONS_CMD)
         self.pub_status = vector_publisher(self, itf.TOPIC_CONTROLLER_STATUS)
         self.references_refused = 0
+        self.reference_t = float("nan")  # the stamp of the reference in force (status)
         self.scaling = engine_scaling(build_engine())
         # references: never going back, at most 1 s after the newest state taken
         self.reference_in = VectorInput(self, itf.TOPIC_REFERENCE, self.on_reference,
@@ -140,6 +142,7 @@ class ControllerNode(Node):
                                     f"operational limits ({what}); keeping the last one")
             return
         self.controller.set_reference(ref, self.u_prev)
+        self.reference_t = t
         self.get_logger().info(f"reference received (t = {t:.3f} s): p_CC_r {ref[2]:.4f}; "
                                "re-linearised")
         if self.state_in is None and self.ready is None:
@@ -205,7 +208,8 @@ class ControllerNode(Node):
         self.u_prev = np.asarray(u, dtype=float)
         self.steps += 1
         publish_vector(self.pub_cmd, t, self.u_prev, itf.TOPIC_SECTIONS_CMD)
-        vals = np.nan_to_num(np.array([*status_vals, float(self.deadline_misses)]), nan=-1.0)
+        vals = np.nan_to_num(np.array([*status_vals, float(self.deadline_misses),
+                                       self.reference_t]), nan=-1.0)
         publish_vector(self.pub_status, t, vals, itf.TOPIC_CONTROLLER_STATUS)
 
 

@@ -45,7 +45,7 @@ def test_vector_names_follow_design_order():
         pytest.param(itf.SETPOINT_NAMES, 4, id="setpoint"),
         pytest.param(itf.REFERENCE_NAMES, 17, id="reference"),
         pytest.param(itf.OUTPUT_NAMES, len(itf.OUTPUT_NAMES), id="outputs"),
-        pytest.param(itf.CONTROLLER_STATUS_NAMES, 7, id="controller-status"),
+        pytest.param(itf.CONTROLLER_STATUS_NAMES, 8, id="controller-status"),
     ],
 )
 def test_vector_sizes_and_unique_names(names, size):

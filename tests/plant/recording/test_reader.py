@@ -24,7 +24,8 @@ def test_read_vectors_gives_arrays_per_topic_in_log_time_order(tmp_path):
         for t in (1.502, 1.5, 1.501):  # arrival order is not time order
             writer.write(itf.TOPIC_STATE, ns(t), vector_bytes(itf.TOPIC_STATE, t))
 
-    series = read_vectors(path)
+    # by label: with the contract's checks a stamp older than the last is skipped (past)
+    series = read_vectors(path, check_contract=False)
 
     assert set(series) == {itf.TOPIC_STATE, itf.TOPIC_SETPOINT}
     state = series[itf.TOPIC_STATE]

@@ -1,5 +1,6 @@
 """The node processes of one SIL run: started each in its own session, watched,
-stopped by process group, never by name; and the launcher's own stop signals.
+stopped by process group, never by name; the launcher's own stop signals; its looks
+for foreign publishers (`ForeignCheck`) and the nodes' drop counts from their logs.
 
 Every node is started with ``start_new_session=True``, so its PID is also its
 process group and a terminal's Ctrl-C reaches only the launcher, which then
@@ -14,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -23,8 +25,17 @@ from pathlib import Path
 from types import FrameType, TracebackType
 from typing import Any
 
-__all__ = ["GraphProcesses", "LogWaitTimeout", "RunStopped", "STOP_SIGNALS", "StopSignals",
-           "signal_exit_code"]
+from lpre_plant.graph.publishers import INPUT_TOPICS, ForeignPublisher, PublisherWatch
+
+__all__ = ["DROP_LINE", "FOREIGN_CHECK_S", "ForeignCheck", "GraphProcesses", "LogWaitTimeout",
+           "RunStopped", "STOP_SIGNALS", "StopSignals", "signal_exit_code"]
+
+#: Every node's last log line (node_support.run_node): its inputs' drops by topic and cause.
+DROP_LINE = re.compile(
+    r"^\[(?P<node>[^\]\s]+)\] dropped (?P<n>\d+) message\(s\) (?P<json>\{.*\})\s*$")
+
+#: Wall time between two looks for foreign publishers during the run [s].
+FOREIGN_CHECK_S = 1.0
 
 #: The signals that stop the launcher (and so the graph): Ctrl-C, kill, a closed terminal.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -72,6 +83,36 @@ class StopSignals:
                  tb: TracebackType | None) -> None:
         for sig, old in self._old.items():
             signal.signal(sig, old)
+
+
+class ForeignCheck:
+    """The run's looks for foreign publishers (a `PublisherWatch`): each one named once
+    through `say`, and the verdict. ``fatal``: a foreign publisher on an input topic fails
+    the run (lockstep, not allowed); else it is only named."""
+
+    def __init__(self, watch: PublisherWatch | None, fatal: bool,
+                 say: Callable[[str], None], period_s: float = FOREIGN_CHECK_S) -> None:
+        self.watch, self.fatal, self.say, self.period_s = watch, fatal, say, period_s
+        self.named: set[ForeignPublisher] = set()
+        self.next_s = 0.0
+
+    def __call__(self, now_s: float | None = None) -> str | None:
+        """Look now (or, with now_s, when period_s has passed since the last look);
+        the run's failure for a foreign publisher on an input topic when fatal, else None."""
+        if self.watch is None or (now_s is not None and now_s < self.next_s):
+            return None
+        self.next_s = (time.monotonic() if now_s is None else now_s) + self.period_s
+        found = self.watch.foreign()
+        for f in found:
+            if f not in self.named:
+                self.named.add(f)
+                self.say(f"foreign publisher: {f.describe()}")
+        bad = [f for f in found if f.topic in INPUT_TOPICS]
+        if not bad or not self.fatal:
+            return None
+        return ("foreign publisher(s) on the graph's input topics: "
+                f"{'; '.join(f.describe() for f in bad)} (--allow-foreign-publishers: go on, "
+                "the keyed nodes drop their messages)")
 
 
 class GraphProcesses:
@@ -158,3 +199,26 @@ class GraphProcesses:
             if rc is not None and rc != 0:
                 return name, rc
         return None
+
+    def drop_counts(self) -> dict[str, dict[str, dict[str, int]]]:
+        """Each node's drops from its last `DROP_LINE` in DIR/logs/NAME.log, keyed by the
+        node's name: ``{node: {topic: {cause: n}}}``; nodes that dropped nothing (or left no
+        such line: killed) are left out."""
+        out: dict[str, dict[str, dict[str, int]]] = {}
+        for name in self.procs:
+            log = self.log_path(name)
+            if not log.exists():
+                continue
+            found = None
+            for line in log.read_text(errors="replace").splitlines():
+                if (m := DROP_LINE.match(line)) is not None:
+                    found = m
+            if found is None or int(found["n"]) == 0:
+                continue
+            try:
+                counts = json.loads(found["json"])
+            except json.JSONDecodeError:
+                continue
+            if isinstance(counts, dict) and counts:
+                out[found["node"]] = counts
+        return out

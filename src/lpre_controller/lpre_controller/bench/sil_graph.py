@@ -13,6 +13,14 @@ preprocessor, the controller, the throttle node (if asked), the conversion and
 the actuator start first, the plant last, once the preprocessor has published
 its reference, the recorder has recorded it (and the throttle node is ready).
 
+Foreign publishers: the launcher's own node (`lpre_plant.graph.publishers.PublisherWatch`)
+lists the publishers of the contract's topics that are not the topic's owner before the
+plant starts and every second during the run (`graph_processes.ForeignCheck`), and names
+each (node, topic) in one line. In lockstep one on an input topic
+(`publishers.INPUT_TOPICS`) fails the run, unless ``allow_foreign``: then the run goes
+on, the keyed nodes dropping its messages. After the run the nodes' drop counts (their
+last log lines) go into kpis.json as ``dropped_messages``.
+
 Supervision: a node that ends before the run's end (the plant's exit 0), with
 any exit code, fails the run at once (polled every 50 ms), naming the node and
 its log; so does a plant that ends with a non-zero code, the time limit, or a
@@ -31,6 +39,7 @@ the recorder and report scripts are run from `root`/scripts/.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import subprocess
@@ -43,6 +52,7 @@ from pathlib import Path
 from typing import Any
 
 from lpre_controller.bench.graph_processes import (
+    ForeignCheck,
     GraphProcesses,
     LogWaitTimeout,
     RunStopped,
@@ -55,6 +65,7 @@ from lpre_plant.cli.output_folder import check_run_folder, prepare_run_folder
 from lpre_plant.errors import OutputFolderError
 from lpre_plant.graph.authentication import RUN_KEY_ENV, new_run_key
 from lpre_plant.graph.contract import TOPIC_REFERENCE
+from lpre_plant.graph.publishers import PublisherWatch
 from lpre_preproc.errors import SetpointError
 
 __all__ = [
@@ -62,6 +73,7 @@ __all__ = [
     "EXIT_REFUSED",
     "PREPROC_PUBLISHED",
     "SilRun",
+    "foreign_is_fatal",
     "ros_domain",
     "run_parameters",
     "run_setpoint",
@@ -110,6 +122,7 @@ class SilRun:
     t_end_s: float | None = None
     throttle: bool = False
     overwrite: bool = False  # a non-empty out holding an old run: clear its files first
+    allow_foreign: bool = False  # go on with a foreign publisher on an input topic
 
     @property
     def mode(self) -> str:
@@ -158,13 +171,27 @@ def _say(text: str, error: bool = False) -> None:
     print(f"sil: {text}", file=sys.stderr if error else sys.stdout, flush=True)
 
 
+#: What the middleware reads from the environment: the same for the nodes and the watch.
+_MIDDLEWARE_ENV: dict[str, str | None] = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+                                          "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
+                                          "ROS_LOCALHOST_ONLY": None}
+
+
+def foreign_is_fatal(run: SilRun) -> bool:
+    """A foreign publisher on an input topic fails a lockstep run unless allowed."""
+    return not (run.realtime or run.allow_foreign)
+
+
 def _graph_environment(domain: int) -> dict[str, str]:
     """The nodes' environment: the run's domain, localhost discovery, Fast DDS and a
     fresh run key (RUN_KEY_ENV), the same for every node of this run only."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               RMW_IMPLEMENTATION="rmw_fastrtps_cpp", PYTHONUNBUFFERED="1")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
+    for k, v in _MIDDLEWARE_ENV.items():
+        if v is None:
+            env.pop(k, None)
+        else:
+            env[k] = v
     env[RUN_KEY_ENV] = new_run_key()
-    env.pop("ROS_LOCALHOST_ONLY", None)
     return env
 
 
@@ -214,12 +241,16 @@ def _wait_until_heard(graph: GraphProcesses, run: SilRun, signals: StopSignals,
                                f"see {graph.log_path(name)}") from None
 
 
-def _watch(graph: GraphProcesses, run: SilRun, signals: StopSignals, t0: float) -> str | None:
+def _watch(graph: GraphProcesses, run: SilRun, signals: StopSignals, t0: float,
+           foreign: ForeignCheck) -> str | None:
     """Until the plant ends: None when it completed the run, else why the run failed
-    (a node that ended before the run's end, with any code, or the time limit)."""
+    (a node that ended before the run's end, with any code, a foreign publisher, or the
+    time limit)."""
     plant = graph.procs["plant"]
     while True:
         signals.check()
+        if (why := foreign(time.monotonic())) is not None:
+            return why
         rc = plant.poll()
         if rc is not None:
             if rc == 0:
@@ -246,7 +277,7 @@ def _stop_failures(graph: GraphProcesses, codes_before: dict[str, int | None]) -
 
 
 def _run_graph(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag: Path,
-               signals: StopSignals) -> str | None:
+               signals: StopSignals, foreign: ForeignCheck) -> str | None:
     """Start the nodes, the plant last, and watch them until the plant ends; stop
     them all; None for a completed run, else why it failed (RunStopped on a signal)."""
     t0 = time.monotonic()
@@ -258,10 +289,12 @@ def _run_graph(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag: 
         except RuntimeError as err:
             failure = str(err)
         if failure is None:
+            failure = foreign()
+        if failure is None:
             graph.start("plant", ["-m", "lpre_plant.plant_node"],
                         {**params, "ready_state_subscribers": 2 if run.record else 1},
                         sil_params_file())
-            failure = _watch(graph, run, signals, t0)
+            failure = _watch(graph, run, signals, t0, foreign)
             if failure is None:
                 _say(f"run complete, {time.monotonic() - t0:.1f} s wall from launch")
     finally:
@@ -285,6 +318,22 @@ def _report(bag: Path, out: Path, root: Path, signals: StopSignals) -> int:
     return rep.returncode
 
 
+def _describe_drops(drops: dict[str, dict[str, dict[str, int]]]) -> str:
+    """``lpre_controller: /lpre/state 12 unsigned, 3 duplicate; ...``."""
+    return "; ".join(
+        f"{node}: " + ", ".join(f"{topic} " + ", ".join(f"{n} {cause}" for cause, n in
+                                                        sorted(causes.items()))
+                                for topic, causes in sorted(by_topic.items()))
+        for node, by_topic in sorted(drops.items()))
+
+
+def _record_drops(kpis: Path, drops: dict[str, dict[str, dict[str, int]]]) -> None:
+    """kpis.json gains "dropped_messages": {node: {topic: {cause: n}}} (empty: none)."""
+    doc = json.loads(kpis.read_text())
+    doc["dropped_messages"] = drops
+    kpis.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+
+
 def _launch(run: SilRun, root: Path, params: dict[str, Any], signals: StopSignals) -> int:
     out = run.out
     bag = out / "run.mcap"
@@ -292,16 +341,25 @@ def _launch(run: SilRun, root: Path, params: dict[str, Any], signals: StopSignal
         _say(f"controller {run.controller}, setpoint {run.setpoint}, seed {run.seed}, "
              f"{run.mode}, ROS_DOMAIN_ID {dom}, output {out}/")
         graph = GraphProcesses(_graph_environment(dom), out / "logs", root, out / "pids.json")
-        failure = _run_graph(graph, run, params, bag, signals)
+        with PublisherWatch(dom, _MIDDLEWARE_ENV) as watch:
+            failure = _run_graph(graph, run, params, bag, signals, ForeignCheck(
+                watch, fatal=foreign_is_fatal(run),
+                say=lambda text: _say(text, error=True)))
     if failure is not None:
         _say(f"the run failed: {failure}", error=True)
         return EXIT_FAILED
     signals.check()
+    drops = graph.drop_counts()
+    if drops:
+        total = sum(n for by_topic in drops.values() for c in by_topic.values()
+                    for n in c.values())
+        _say(f"the nodes dropped {total} message(s): {_describe_drops(drops)}")
     if run.record and run.report:
         if _report(bag, out, root, signals) != 0:
             _say("the run completed but scripts/report.py failed (its message is above)",
                  error=True)
             return EXIT_FAILED
+        _record_drops(out / "kpis.json", drops)
     if not run.record:
         _say(f"done (not recorded); logs in {out}/logs/")
     elif not run.report:

@@ -1,9 +1,13 @@
 """The arrays the KPIs need, taken from a recording of the ROS graph.
 
 A recording holds /lpre/state (x), /lpre/valve_sections_cmd or else
-/lpre/valve_angles (u; angles are turned into sections) and /lpre/reference,
-whose last message gives p_CC_r = x_r[2] and the reference mixture ratios of
-the x_r flows (a recording without it falls back to /lpre/setpoint).
+/lpre/valve_angles (u; angles are turned into sections) and /lpre/reference:
+the reference the controller used gives p_CC_r = x_r[2] and the reference
+mixture ratios of the x_r flows (a recording without it falls back to
+/lpre/setpoint). Which one the controller used is what its last
+/lpre/controller_status says (``reference_t``, the stamp of the reference in
+force: a reference the controller refused is never scored against); a recording
+whose status has no such field is scored against the last reference, as before.
 `arrays_from_series` turns the reader's series (topic -> t, data, names) into
 a `RunArrays` on plain arrays; `load_run` reads them from an MCAP file with
 `lpre_plant.recording` (imported when first needed).
@@ -27,6 +31,7 @@ from lpre_plant.graph.contract import (
     SETPOINT_NAMES,
     STATE_NAMES,
     TOPIC_ANGLES,
+    TOPIC_CONTROLLER_STATUS,
     TOPIC_REFERENCE,
     TOPIC_SECTIONS_CMD,
     TOPIC_SETPOINT,
@@ -41,6 +46,7 @@ __all__ = [
     "arrays_from_series",
     "describe_skipped",
     "load_run",
+    "reference_in_force",
     "setpoint_from_reference",
     "skipped_messages",
 ]
@@ -75,6 +81,21 @@ def setpoint_from_reference(reference, scaling: Scaling) -> np.ndarray:
     x_r = np.asarray(reference, dtype=float)[:12]
     mr_cc, mr_gg, mr_pi = (float(m) for m in scaling.mixture_ratios(x_r))
     return np.array([x_r[_I_PCC], mr_pi, mr_cc, mr_gg])
+
+
+def reference_in_force(status: Any, t_ref: np.ndarray) -> tuple[int, np.ndarray] | None:
+    """(index of the reference the controller used last, mask of the references it used
+    at any step) from /lpre/controller_status's ``reference_t``; None when the status has no
+    such field or no step, or names a stamp that is not among the references `t_ref`."""
+    names = tuple(getattr(status, "names", ()) or ())
+    if status is None or "reference_t" not in names or len(status.t) == 0:
+        return None
+    used_t = np.asarray(status.data, dtype=float)[:, names.index("reference_t")]
+    hits = np.isclose(t_ref[:, None], used_t[None, :], rtol=0.0, atol=1e-9)
+    last = np.flatnonzero(hits[:, -1])
+    if last.size == 0:
+        return None
+    return int(last[-1]), hits.any(axis=1)
 
 
 def _columns(series, names: Sequence[str], topic: str) -> tuple[np.ndarray, np.ndarray]:
@@ -115,18 +136,27 @@ def arrays_from_series(series: Mapping[str, Any], scaling: Scaling,
                        f"angles ({TOPIC_ANGLES}) for u_source={u_source!r}")
     reference = None
     history = None
+    used: tuple[int, np.ndarray] | None = None
     if TOPIC_REFERENCE in series:
         t_ref, ref = _columns(series[TOPIC_REFERENCE], REFERENCE_NAMES, TOPIC_REFERENCE)
-        reference = ref[-1]
-        history = (np.asarray(t_ref), ref[:, _I_PCC].copy())
+        used = reference_in_force(series.get(TOPIC_CONTROLLER_STATUS), np.asarray(t_ref))
+        if used is None:  # no reference_t in the status: the last reference, as before
+            reference = ref[-1]
+            history = (np.asarray(t_ref), ref[:, _I_PCC].copy())
+        else:
+            reference = ref[used[0]]
+            history = (np.asarray(t_ref)[used[1]], ref[used[1], _I_PCC].copy())
         setpoint, sp_topic = setpoint_from_reference(reference, scaling), TOPIC_REFERENCE
     elif TOPIC_SETPOINT in series:
         _, sp = _columns(series[TOPIC_SETPOINT], SETPOINT_NAMES, TOPIC_SETPOINT)
         setpoint, sp_topic = sp[-1], TOPIC_SETPOINT
     else:
         raise KpiError(f"the recording has neither {TOPIC_REFERENCE} nor {TOPIC_SETPOINT}")
+    source: dict[str, Any] = {"u_topic": u_topic, "setpoint_topic": sp_topic}
+    if sp_topic == TOPIC_REFERENCE and used is not None:
+        source["reference_t"] = float(t_ref[used[0]])  # the controller's, from its status
     return RunArrays(t_x_s=t_x, x=x, t_u_s=t_u, u=u, setpoint=setpoint, reference=reference,
-                     source={"u_topic": u_topic, "setpoint_topic": sp_topic},
+                     source=source,
                      p_cc_r_history=history)
 
 

@@ -107,8 +107,10 @@ OUTPUT_NAMES: tuple[str, ...] = (
 )
 
 #: Controller diagnostics, one message per controller step. ``status`` holds a
-#: ControllerStatusCode; ``deadline_miss`` is 1.0 when the step came too late
-#: (real-time mode), else 0.0.
+#: ControllerStatusCode; ``deadline_miss`` is the running count of deadline misses
+#: (real-time mode; 0.0 in lockstep); ``reference_t`` the stamp [s] of the
+#: /lpre/reference the step used (the one in force: a refused reference is not), the
+#: report's reference (a trailing field: DESIGN.md's first five stay first).
 CONTROLLER_STATUS_NAMES: tuple[str, ...] = (
     "solve_time_ms",
     "status",
@@ -117,6 +119,7 @@ CONTROLLER_STATUS_NAMES: tuple[str, ...] = (
     "slack",
     "iterations",
     "deadline_miss",
+    "reference_t",
 )
 
 

@@ -2,19 +2,34 @@
 
 For the launcher, before and during a run: `foreign_publishers(node)` asks the ROS graph
 (`Node.get_publishers_info_by_topic`) who publishes each topic of the contract and returns
-those whose node name is not the topic's owner (contract.TOPIC_OWNERS).
+those whose node name is not the topic's owner (contract.TOPIC_OWNERS). `PublisherWatch`
+is the launcher's own small node for that: a private rclpy context on the run's domain,
+no executor (the graph cache is filled by the middleware's discovery threads), no signal
+handlers (the launcher keeps its own), so a query costs well under a millisecond.
 """
 
 from __future__ import annotations
 
-from collections.abc import Collection
+import contextlib
+import os
+from collections.abc import Collection, Iterator, Mapping
 from dataclasses import dataclass
+from types import TracebackType
 
+import rclpy
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from lpre_plant.graph import contract as itf
 
-__all__ = ["ForeignPublisher", "foreign_publishers"]
+__all__ = ["ForeignPublisher", "INPUT_TOPICS", "PublisherWatch", "foreign_publishers"]
+
+#: The topics some node of the graph subscribes to (the others, /lpre/outputs and
+#: /lpre/controller_status, only the recorder hears): a foreign publisher on one of
+#: these can reach a node.
+INPUT_TOPICS: tuple[str, ...] = (itf.TOPIC_CLOCK, itf.TOPIC_SETPOINT, itf.TOPIC_REFERENCE,
+                                 itf.TOPIC_STATE, itf.TOPIC_SECTIONS_CMD, itf.TOPIC_ANGLES_CMD,
+                                 itf.TOPIC_ANGLES)
 
 
 @dataclass(frozen=True)
@@ -41,3 +56,63 @@ def foreign_publishers(node: Node, topics: Collection[str] | None = None,
             if info.node_name not in owners:
                 found.append(ForeignPublisher(topic, info.node_name, info.node_namespace))
     return sorted(found, key=lambda f: (f.topic, f.node_name, f.node_namespace))
+
+
+@contextlib.contextmanager
+def _environment(values: Mapping[str, str | None]) -> Iterator[None]:
+    """os.environ with `values` (None: unset) while the block runs."""
+    old = {k: os.environ.get(k) for k in values}
+    try:
+        for k, v in values.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+class PublisherWatch:
+    """A node of the launcher's own on the run's domain that names foreign publishers.
+
+    ``env``: the variables the middleware reads when the context starts (discovery range,
+    RMW implementation), the same as the graph's nodes get; os.environ is restored after.
+    Use as a context manager; `foreign()` asks the graph as it is now.
+    """
+
+    NODE_NAME = "lpre_sil_watch"
+
+    def __init__(self, domain: int, env: Mapping[str, str | None] | None = None) -> None:
+        self.domain, self.env = domain, dict(env or {})
+        self.context: rclpy.context.Context | None = None
+        self.node: Node | None = None
+
+    def __enter__(self) -> PublisherWatch:
+        with _environment(self.env):
+            self.context = rclpy.context.Context()
+            rclpy.init(context=self.context, domain_id=self.domain,
+                       signal_handler_options=SignalHandlerOptions.NO)
+            self.node = rclpy.create_node(self.NODE_NAME, context=self.context,
+                                          start_parameter_services=False, enable_rosout=False)
+        return self
+
+    def foreign(self, topics: Collection[str] | None = None,
+                also_allowed: Collection[str] = ()) -> list[ForeignPublisher]:
+        """`foreign_publishers` of this node's view of the graph."""
+        assert self.node is not None, "PublisherWatch used outside its with block"
+        return foreign_publishers(self.node, topics, also_allowed)
+
+    def __exit__(self, kind: type[BaseException] | None, err: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        if self.node is not None:
+            self.node.destroy_node()
+            self.node = None
+        if self.context is not None:
+            with contextlib.suppress(Exception):  # already shut down: nothing to undo
+                rclpy.shutdown(context=self.context)
+            self.context = None

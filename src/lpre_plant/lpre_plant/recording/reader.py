@@ -5,10 +5,13 @@
 Each reads the file in one pass (`lpre_plant.recording.scan.McapScan`) and
 refuses a truncated or damaged file (its writer was killed, a byte changed)
 unless ``allow_truncated``, which reads every readable record. `read_vectors`
-and `read_clock` apply the nodes' own checks (`lpre_plant.graph.contract.unpack`,
-a stamp within 0 <= t <= 1e6 s): a message a node would drop is skipped and
-counted per cause (`VectorSeries.skipped`), never fatal. This module imports no
-rclpy.
+and `read_clock` apply the nodes' own checks: a message a node would drop is skipped and
+counted per cause (`VectorSeries.skipped`), never fatal. For a topic of the contract
+that is the nodes' own `lpre_plant.graph.admission.Admission`: the contract's
+`unpack`, the owner's code when the file holds the run's key (the recorder's
+``lpre_run`` metadata record, `RUN_METADATA`) and the stamps as a reader of the whole
+run sees them (`ReaderStamps`: within 0 <= t <= 1e6 s, never
+going back, a stream's stamp taken once). This module imports no rclpy.
 """
 
 from __future__ import annotations
@@ -27,9 +30,12 @@ from mcap.records import Statistics
 
 from lpre_plant.errors import MessageError, RecordingError
 from lpre_plant.graph import contract as itf
+from lpre_plant.graph.admission import Admission, Cause, NonDecreasing
+from lpre_plant.graph.authentication import RUN_KEY_BYTES
 from lpre_plant.recording.cdr import decode_clock_ns, decode_vector_message, plausible_ns
 from lpre_plant.recording.layout import (
     MAX_PLAUSIBLE_TIME_NS,
+    MAX_PLAUSIBLE_TIME_S,
     METADATA_KEY,
     METADATA_NAME,
     NS_PER_S,
@@ -39,7 +45,11 @@ from lpre_plant.recording.qos import OfferedQos, parse_offered_qos
 from lpre_plant.recording.scan import Damage, McapScan
 
 __all__ = [
+    "LEGACY_STATUS_NAMES",
+    "RUN_KEY_FIELD",
+    "RUN_METADATA",
     "SKIP_CAUSES",
+    "ReaderStamps",
     "BagInfo",
     "ChannelInfo",
     "ClockSeries",
@@ -49,13 +59,30 @@ __all__ = [
     "read_clock",
     "read_info",
     "read_vectors",
+    "run_key",
 ]
 
 
 #: Why `read_vectors` and `read_clock` skip a message: its bytes do not decode (a label
 #: that is not UTF-8 too), the contract's `unpack` refuses it (size, labels, layout,
-#: non-finite values), or its stamp or log time is outside 0 <= t <= 1e6 s.
-SKIP_CAUSES = ("undecodable", "refused", "stamp out of span", "log time out of span")
+#: non-finite values), its stamp or log time is outside 0 <= t <= 1e6 s, and the
+#: admission's causes (`lpre_plant.graph.admission.Cause`): no code, another node's or
+#: one that does not check (a file with the run's key), a stream's stamp seen already, a
+#: stamp older than the last taken (in arrival order, as the nodes see them).
+SKIP_CAUSES = ("undecodable", "refused", "stamp out of span", "log time out of span",
+               Cause.UNSIGNED.value, Cause.FOREIGN.value, Cause.BAD_CODE.value,
+               Cause.DUPLICATE.value, Cause.PAST.value)
+#: The MCAP metadata record the recorder writes at start in a keyed graph, and its field
+#: holding the run's key (hex): the readers check the owners' codes with it.
+RUN_METADATA = "lpre_run"
+RUN_KEY_FIELD = "key"
+#: /lpre/controller_status before it carried ``reference_t`` (read as recorded).
+LEGACY_STATUS_NAMES: tuple[str, ...] = itf.CONTROLLER_STATUS_NAMES[:7]
+#: The readers' words for the admission's causes where they had their own before.
+_CAUSE_WORDS = {Cause.MALFORMED: "refused", Cause.NON_FINITE: "refused",
+                Cause.OUT_OF_SPAN: "stamp out of span"}
+#: Topics whose stamps are events (a new value may share a stamp): the rest are streams.
+_EVENT_TOPICS = frozenset({itf.TOPIC_REFERENCE, itf.TOPIC_SETPOINT})
 
 
 @dataclass(frozen=True)
@@ -244,6 +271,49 @@ class ClockSeries:
     skipped: int = 0
 
 
+@dataclass
+class ReaderStamps(NonDecreasing):
+    """The stamps of one topic as a reader of the whole run sees them, in arrival order:
+    within the plausible span, never older than the last taken, and for a stream
+    (``strict``) each stamp once, whatever its values (`NonDecreasing` takes a new value at
+    the same stamp, as an event topic's subscriber does)."""
+
+    strict: bool = True
+
+    def check(self, t: float, v: np.ndarray) -> tuple[Cause, str] | None:
+        if self.strict and self.last is not None and t == self.last[0]:
+            return Cause.DUPLICATE, f"stamp {t:.6f} s again"
+        return super().check(t, v)
+
+
+def _no_time() -> float | None:
+    return None
+
+
+def reader_stamps(topic: str) -> ReaderStamps:
+    """The `ReaderStamps` of a topic of the contract."""
+    return ReaderStamps(_no_time, t_min=0.0, t_max=MAX_PLAUSIBLE_TIME_S,
+                        strict=topic not in _EVENT_TOPICS)
+
+
+def run_key(metadata: Mapping[str, Mapping[str, str]]) -> bytes | None:
+    """The run's key from a recording's metadata records (None: an unkeyed run's file).
+    RecordingError for a key that is not `RUN_KEY_BYTES` bytes of hex (a damaged record:
+    no code could be checked)."""
+    text = metadata.get(RUN_METADATA, {}).get(RUN_KEY_FIELD)
+    if text is None:
+        return None
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        key = b""
+    if len(key) != RUN_KEY_BYTES:
+        raise RecordingError(f"the recording's {RUN_METADATA} record holds no usable run key "
+                             f"({len(text)} characters, expected {2 * RUN_KEY_BYTES} hex "
+                             f"digits)")
+    return key
+
+
 def _names_from_label(label: str) -> tuple[str, ...] | None:
     parts = tuple(label.split(",")) if label else ()
     return parts[1:] if parts and parts[0] == "t" else None
@@ -301,8 +371,9 @@ def read_vectors(
     wrong = {topic: types[topic] for topic in wanted if types[topic] != VECTOR_TYPE}
     if wrong:
         raise RecordingError(f"not {VECTOR_TYPE} topics: {wrong}")
+    key = run_key(scan.metadata)
     return {
-        topic: _series(topic, rows.get(topic, _TopicRows()), check_contract)
+        topic: _series(topic, rows.get(topic, _TopicRows()), check_contract, key)
         for topic in sorted(wanted)
     }
 
@@ -310,6 +381,8 @@ def read_vectors(
 def _expected_names(topic: str, entry: _TopicRows, check_contract: bool) -> tuple[str, ...]:
     contract = itf.VECTOR_TOPICS.get(topic)
     if check_contract and contract is not None:
+        if topic == itf.TOPIC_CONTROLLER_STATUS and _mostly_legacy(entry):
+            return LEGACY_STATUS_NAMES
         return contract.names
     labels = Counter(msg.layout.dim[0].label for _, msg in entry.messages if msg.layout.dim)
     for label, _ in labels.most_common():
@@ -319,10 +392,32 @@ def _expected_names(topic: str, entry: _TopicRows, check_contract: bool) -> tupl
     return contract.names if contract is not None else ()
 
 
-def _series(topic: str, entry: _TopicRows, check_contract: bool) -> VectorSeries:
+def _mostly_legacy(entry: _TopicRows) -> bool:
+    """A status topic recorded before ``reference_t``: most messages carry the old label."""
+    labels = Counter(msg.layout.dim[0].label for _, msg in entry.messages if msg.layout.dim)
+    top = labels.most_common(1)
+    return bool(top) and top[0][0] == itf.label_for(LEGACY_STATUS_NAMES)
+
+
+def _series(topic: str, entry: _TopicRows, check_contract: bool,
+            key: bytes | None) -> VectorSeries:
     names = _expected_names(topic, entry, check_contract)
+    contract = itf.VECTOR_TOPICS.get(topic)
+    # the nodes' admission, less the physical ranges: in a keyed file the owner's code
+    # proves the values the owner published, which a reader keeps as recorded
+    admission = (Admission(topic, key, reader_stamps(topic), check_range=False)
+                 if check_contract and contract is not None and names == contract.names
+                 else None)
     kept: list[tuple[int, float, np.ndarray]] = []
-    for log_time, msg in entry.messages:
+    for log_time, msg in entry.messages:  # arrival order: what the nodes saw
+        if admission is not None:
+            verdict = admission.admit(msg)
+            if isinstance(verdict[0], Cause):
+                entry.skip(_CAUSE_WORDS.get(verdict[0], verdict[0].value), str(verdict[1]))
+                continue
+            t, values = verdict
+            kept.append((log_time, float(t), values))
+            continue
         try:
             t, values = itf.unpack(msg, names, topic=topic)
         except MessageError as err:

@@ -9,7 +9,10 @@ holds is recorded: one without a usable stamp (undecodable, empty, NaN or
 infinite, outside 0 <= t <= 1e6 s) is logged at its receive time (the newest
 /clock, else the last log time) and counted per topic and cause; the counts are
 in the final log line, the ``closed`` event and the file's ``lpre_recorder``
-metadata record (`FALLBACKS_KEY`). A topic's channel is created
+metadata record (`FALLBACKS_KEY`). In a keyed graph (the launcher's LPRE_RUN_KEY) the
+recorder writes the run's key at start in an ``lpre_run`` metadata record (`RUN_METADATA`,
+`RUN_KEY_FIELD`): the recording is the trusted record of the run, and its readers check
+each message's code with it as the nodes do. A topic's channel is created
 at its first message, with the QoS its publishers offer and their type hash
 (as rosbag2 does). The current chunk goes to disk every ``flush_period_s`` of
 wall time, so a recorder killed with SIGKILL leaves a file readable up to the
@@ -68,7 +71,13 @@ from lpre_plant import __version__
 from lpre_plant.errors import ParameterError, RecordingError
 from lpre_plant.graph import contract as itf
 from lpre_plant.graph.input_pump import InputPump, spin_until_quiet
-from lpre_plant.graph.node_support import EXIT_FAILED, EXIT_OK, declare_run_mode, run_node
+from lpre_plant.graph.node_support import (
+    EXIT_FAILED,
+    EXIT_OK,
+    declare_run_mode,
+    node_key,
+    run_node,
+)
 from lpre_plant.recording.cdr import message_stamp
 from lpre_plant.recording.layout import (
     CLOCK_TYPE,
@@ -78,12 +87,15 @@ from lpre_plant.recording.layout import (
     msgtype_for,
 )
 from lpre_plant.recording.qos import OfferedQos
+from lpre_plant.recording.reader import RUN_KEY_FIELD, RUN_METADATA
 from lpre_plant.recording.writer import BagSummary, BagWriter
 
 __all__ = [
     "DEFAULT_TOPICS",
     "FALLBACKS_KEY",
     "RECORDER_METADATA",
+    "RUN_KEY_FIELD",
+    "RUN_METADATA",
     "Recorder",
     "RecorderSettings",
     "StopSignals",
@@ -207,6 +219,9 @@ class Recorder(Node):
             library=f"lpre_plant.recording.recorder_node {__version__}",
             custom_data={"lpre_log_time": "simulation time", "lpre_recorder": __version__},
         )
+        key = node_key()
+        if key is not None:
+            self._writer.add_metadata(RUN_METADATA, {RUN_KEY_FIELD: key.hex()})
         self.received: dict[str, int] = dict.fromkeys(self.settings.topics, 0)
         #: Messages logged at their receive time, per topic and cause (no usable stamp).
         self.fallbacks: dict[str, dict[str, int]] = {}
