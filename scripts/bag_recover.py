@@ -17,17 +17,17 @@ written; target exists), 2 on bad usage.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from lpre_plant.cli import arg_types
 from lpre_plant.errors import RecordingError
 from lpre_plant.recording.recovery import describe_damage, recover
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = arg_types.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("source", type=Path, help="the unfinished .mcap recording")
     parser.add_argument("target", type=Path, nargs="?", help="the .mcap file to write")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing target")

@@ -10,15 +10,17 @@ slowest MPC step of a campaign, a realtime deadline miss).
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
 
+from lpre_plant.cli import arg_types
+
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=15.0, help="how long to measure [s]")
+    ap = arg_types.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=arg_types.positive_float, default=15.0,
+                    help="how long to measure [s]")
     args = ap.parse_args()
     if not args.seconds > 0.0:
         raise SystemExit("--seconds must be > 0")

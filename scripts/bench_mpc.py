@@ -18,26 +18,26 @@ the targets are median <= 0.5 ms, p99 <= 2 ms. The measurement is
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 from lpre_controller.bench.mpc_benchmark import PLANTS, mpc_benchmark, write_mpc_section
+from lpre_plant.cli import arg_types
 
 REPO = Path(__file__).resolve().parent.parent
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = arg_types.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--plant", choices=(*PLANTS, "both"), default="linear",
                         help="plant between steps: ZOH linear model, f_s, or both runs "
                              "(IPOPT timed on the first)")
-    parser.add_argument("--seed", type=int, default=3)
-    parser.add_argument("--perturbation", type=float, default=0.05,
+    parser.add_argument("--seed", type=arg_types.int64, default=3)
+    parser.add_argument("--perturbation", type=arg_types.finite_float, default=0.05,
                         help="relative size of the initial-state perturbation")
-    parser.add_argument("--ipopt-every", type=int, default=1,
+    parser.add_argument("--ipopt-every", type=arg_types.int64, default=1,
                         help="time the IPOPT path every N steps (0: never)")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=arg_types.int64, default=3)
     parser.add_argument("--write-docs", action="store_true",
                         help="update the MPC section of docs/benchmarks.md")
     args = parser.parse_args(argv)

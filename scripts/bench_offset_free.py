@@ -14,14 +14,13 @@ Usage: scripts/bench_offset_free.py [--repeat 3]
 
 from __future__ import annotations
 
-import argparse
-
 from lpre_controller.bench.mpc_benchmark import offset_free_rows
+from lpre_plant.cli import arg_types
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=3)
+    ap = arg_types.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=arg_types.positive_int, default=3)
     args = ap.parse_args()
     for line in offset_free_rows(args.repeat):
         print(line)

@@ -10,14 +10,13 @@ Usage: scripts/bench_plant.py [--repeat N]
 
 from __future__ import annotations
 
-import argparse
-
+from lpre_plant.cli import arg_types
 from lpre_plant.model.integration_benchmark import integration_rows
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=3, help="best of N timings")
+    ap = arg_types.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=arg_types.positive_int, default=3, help="best of N timings")
     args = ap.parse_args()
     for line in integration_rows(args.repeat):
         print(line, flush=True)

@@ -14,10 +14,10 @@ Usage: scripts/bench_preproc.py [--repeat N] [--write docs/benchmarks.md]
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
+from lpre_plant.cli import arg_types
 from lpre_preproc.benchmark import (
     envelope_table,
     solve_time_section,
@@ -27,8 +27,9 @@ from lpre_preproc.benchmark import (
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=5, help="runs per setpoint (median)")
+    ap = arg_types.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=arg_types.positive_int, default=5,
+                    help="runs per setpoint (median)")
     ap.add_argument("--write", type=Path, default=None,
                     help="markdown file whose Preprocessor section is replaced")
     ap.add_argument("--envelope", action="store_true",

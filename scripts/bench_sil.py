@@ -11,20 +11,20 @@ Usage: scripts/bench_sil.py [--controller mpc] [--repeat N]
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 from lpre_controller.bench.sil_benchmark import sil_benchmark_rows
 from lpre_controller.registry import ControllerKind
+from lpre_plant.cli import arg_types
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_types.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controller", default="mpc", choices=[k.value for k in ControllerKind])
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=arg_types.int64, default=3)
     args = ap.parse_args()
     launcher = [sys.executable, str(ROOT / "scripts" / "sil.py")]
     try:

@@ -17,6 +17,7 @@ import argparse
 import json
 import sys
 
+from lpre_plant.cli import arg_types
 from lpre_plant.graph.transport_benchmark import (
     MODES,
     TransportBenchmarkError,
@@ -27,9 +28,9 @@ from lpre_plant.graph.transport_benchmark import (
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("-n", type=int, default=3000, help="messages per pair")
-    ap.add_argument("--repeat", type=int, default=3)
+    ap = arg_types.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-n", type=arg_types.positive_int, default=3000, help="messages per pair")
+    ap.add_argument("--repeat", type=arg_types.positive_int, default=3)
     ap.add_argument("--role", choices=("pub", "sub"), help=argparse.SUPPRESS)
     ap.add_argument("--mode", choices=MODES, help=argparse.SUPPRESS)
     args = ap.parse_args()

@@ -8,14 +8,14 @@ Usage: scripts/model_report.py [--out DIR]
 
 from __future__ import annotations
 
-import argparse
 import pathlib
 
 from lpre_controller.bench.model_report import model_report
+from lpre_plant.cli import arg_types
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_types.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="docs/img", help="folder for the PNG")
     args = ap.parse_args()
     for line in model_report(pathlib.Path(args.out)):

@@ -19,24 +19,27 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from lpre_plant.cli import arg_types
 from lpre_plant.recording.command_line import command_line, ros_invocation
 
 
 def parse_args(argv: Sequence[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(
+    parser = arg_types.ArgumentParser(
         description=__doc__.splitlines()[0],
         epilog="Topics: /clock and every /lpre/* vector topic by default.",
     )
     parser.add_argument("-o", "--output", help="the .mcap file to write")
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="topics to record")
-    parser.add_argument("--chunk-size", type=int, metavar="BYTES", help="MCAP chunk size")
+    parser.add_argument("--chunk-size", type=arg_types.positive_int, metavar="BYTES",
+                        help="MCAP chunk size")
     parser.add_argument(
         "--flush-period-s", type=float, metavar="S", help="wall time between flushes (0: none)"
     )
-    parser.add_argument("--history-depth", type=int, metavar="N", help="subscription depth")
+    parser.add_argument("--history-depth", type=arg_types.positive_int, metavar="N",
+                        help="subscription depth")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing file")
     parser.add_argument("--params-file", metavar="YAML", help="ROS 2 parameters file")
-    parser.add_argument("--domain", type=int, metavar="N", help="ROS_DOMAIN_ID to use")
+    parser.add_argument("--domain", type=arg_types.int64, metavar="N", help="ROS_DOMAIN_ID to use")
     return parser.parse_args(argv)
 
 

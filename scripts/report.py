@@ -20,13 +20,13 @@ nominal engine's equilibrium (`engine_scaling(build_engine())`).
 
 from __future__ import annotations
 
-import argparse
 import json
 import pathlib
 import sys
 import warnings
 from collections.abc import Sequence
 
+from lpre_plant.cli import arg_types
 from lpre_plant.evaluation.kpis import KpiWindow
 from lpre_plant.evaluation.recorded_run import U_SOURCES, describe_skipped
 from lpre_plant.evaluation.report import format_table, report_recording
@@ -34,15 +34,16 @@ from lpre_plant.recording.scan import TruncatedRecordingWarning
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_types.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("recording", type=pathlib.Path, help="RUN.mcap")
     ap.add_argument("--out", type=pathlib.Path, default=None,
                     help="folder for kpis.json and the plots (default: the recording's)")
     ap.add_argument("--u-source", choices=U_SOURCES, default="auto",
                     help="valve sections from the commands or the actual angles")
-    ap.add_argument("--t-start", type=float, default=KpiWindow().t_start_s,
+    ap.add_argument("--t-start", type=arg_types.finite_float, default=KpiWindow().t_start_s,
                     help="start of the analysed window [s]")
-    ap.add_argument("--final-window", type=float, default=KpiWindow().final_window_s,
+    ap.add_argument("--final-window", type=arg_types.positive_float,
+                    default=KpiWindow().final_window_s,
                     help="length of the static-error window [s]")
     ap.add_argument("--no-rates", dest="check_rates", action="store_false",
                     help="leave the sectional velocity limits out of the constraint check")

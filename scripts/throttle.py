@@ -30,6 +30,7 @@ from lpre_controller.bench.operating_points import RUN_START_S
 from lpre_controller.bench.schedule import ThrottleProfile, default_profile
 from lpre_controller.bench.throttle_study import LABEL, ThrottleStudy, run_throttle_study
 from lpre_controller.errors import ControllerError
+from lpre_plant.cli import arg_types
 
 
 def parse_profile(text: str) -> ThrottleProfile:
@@ -47,22 +48,25 @@ def parse_profile(text: str) -> ThrottleProfile:
 
 
 def parse_args(argv: Sequence[str] | None = None) -> tuple[ThrottleStudy, Path]:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_types.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True, help="output folder")
     ap.add_argument("--controllers", nargs="+", choices=tuple(LABEL), default=["mpc", "ol"])
     ap.add_argument("--profile", type=parse_profile, default=None,
                     help="p_CC_r breakpoints t:p,t:p,... (default 3:1,4:0.7,5.2:0.7,5.2:1.2,"
                          "7.2:1.2,7.2:1,8.6:1)")
-    ap.add_argument("--t-end", type=float, default=None,
+    ap.add_argument("--t-end", type=arg_types.finite_float, default=None,
                     help="end of the run [s] (default: the last profile point)")
-    ap.add_argument("--rate", type=float, default=0.5, help="setpoint rate limit [1/s]")
-    ap.add_argument("--grid-step", type=float, default=0.05, help="grid spacing in p_CC_r")
+    ap.add_argument("--rate", type=arg_types.finite_float, default=0.5,
+                    help="setpoint rate limit [1/s]")
+    ap.add_argument("--grid-step", type=arg_types.finite_float, default=0.05,
+                    help="grid spacing in p_CC_r")
     ap.add_argument("--mode", choices=("interpolate", "switch"), default="interpolate")
-    ap.add_argument("--relin-dp", type=float, default=0.01,
+    ap.add_argument("--relin-dp", type=arg_types.finite_float, default=0.01,
                     help="re-linearise once the reference moved this much in p_CC_r")
     ap.add_argument("--keep-integral", action="store_true",
                     help="carry the MPC's integral state over a re-linearisation")
-    ap.add_argument("--seed", type=int, default=-1, help="dispersion seed (-1: nominal)")
+    ap.add_argument("--seed", type=arg_types.int64, default=-1,
+                    help="dispersion seed (-1: nominal)")
     args = ap.parse_args(argv)
     study = ThrottleStudy(
         controllers=tuple(args.controllers),

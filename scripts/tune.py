@@ -15,7 +15,6 @@ Usage: scripts/tune.py --controller {mpc,pid,lqr} [--calls N] [--seed S] [--writ
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 
@@ -30,6 +29,7 @@ from lpre_controller.bench.tuning import (
 )
 from lpre_controller.errors import ControllerError
 from lpre_controller.registry import load_tuning, tuning_file
+from lpre_plant.cli import arg_types
 
 
 def print_evaluation(e: Evaluation) -> None:
@@ -39,15 +39,15 @@ def print_evaluation(e: Evaluation) -> None:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_types.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controller", default="mpc", help="mpc, pid or lqr (default mpc)")
-    ap.add_argument("--calls", type=int, default=30, help="closed-loop evaluations")
-    ap.add_argument("--seed", type=int, default=0, help="optimiser seed")
+    ap.add_argument("--calls", type=arg_types.int64, default=30, help="closed-loop evaluations")
+    ap.add_argument("--seed", type=arg_types.int64, default=0, help="optimiser seed")
     ap.add_argument("--write", action="store_true", help="write the best into controller.yaml")
-    ap.add_argument("--undershoot-weight", type=float, default=0.0,
+    ap.add_argument("--undershoot-weight", type=arg_types.finite_float, default=0.0,
                     help="J adds this times the p_CC undershoot (%%) at each point "
                          "(default 0: the paper's static error and overshoot only)")
-    ap.add_argument("--apply", type=float, nargs="+", metavar="Z", default=None,
+    ap.add_argument("--apply", type=arg_types.finite_float, nargs="+", metavar="Z", default=None,
                     help="skip the search: write these log10 multipliers (from a logged run)")
     args = ap.parse_args()
     kind = args.controller
