@@ -89,15 +89,17 @@ def _campaign_script(repo_root, *args: str) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize(("extra", "match"), [
-    (["-n", "0"], "-n must be at least 1"),
+    (["-n", "0"], "argument -n: expected an integer >= 1, got '0'"),
     (["-n", "2", "--serial", "--local-cluster", "2"], "exclude each other"),
-    (["-n", "2", "--local-cluster", "0"], "--local-cluster must be at least 1"),
+    (["-n", "2", "--local-cluster", "0"],
+     "argument --local-cluster: expected an integer >= 1, got '0'"),
     (["-n", "2", "--t-end", "1.5"], "--t-end must lie in"),
 ], ids=["no-runs", "serial-and-cluster", "empty-cluster", "window"])
 def test_cli_rejects_bad_arguments(repo_root, tmp_path, extra, match):
     result = _campaign_script(repo_root, *extra, "--controller", "mpc", "--out", str(tmp_path))
     assert result.returncode == 2
     assert match in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1  # one line, no usage block
 
 
 def test_unreachable_scheduler_exits_2(repo_root, tmp_path):

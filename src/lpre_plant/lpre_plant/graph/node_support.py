@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import fnmatch
 import json
+import signal
 import sys
 import time
 from collections.abc import Callable, Collection, Sequence
@@ -375,9 +376,11 @@ def run_node(name: str, make: Callable[[], NodeT], serve: Callable[[NodeT], int 
         print(f"{name}: error: {_one_line(err)}", file=sys.stderr, flush=True)
         code = EXIT_FAILED
     except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C / SIGINT
+        _ignore_stop_signals()
         code = interrupted
     except Exception:
-        if rclpy.ok():
+        _ignore_stop_signals()
+        if _context_ok():
             raise
         # a stop signal shut rclpy's context down in the middle of a call (a take or a
         # publish fails on the invalid context): the node was stopped, not broken
@@ -390,6 +393,21 @@ def run_node(name: str, make: Callable[[], NodeT], serve: Callable[[NodeT], int 
             # the node's final line: what its inputs dropped, by topic and cause
             print(f"[{name}] {drop_line(node)}", flush=True)
             node.destroy_node()
-        if rclpy.ok():
+        if _context_ok():
             rclpy.shutdown()
     return code
+
+
+def _ignore_stop_signals() -> None:
+    """Once a node is being stopped, a second SIGINT or SIGTERM (the launcher escalates)
+    must not interrupt its clean-up with a traceback: the stop is already under way."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+
+
+def _context_ok() -> bool:
+    """rclpy.ok(), False where a stop signal interrupts the check itself."""
+    try:
+        return rclpy.ok()
+    except KeyboardInterrupt:
+        return False

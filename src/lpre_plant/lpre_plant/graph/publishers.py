@@ -22,7 +22,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from lpre_plant.graph import contract as itf
 
-__all__ = ["ForeignPublisher", "INPUT_TOPICS", "PublisherWatch", "foreign_publishers"]
+__all__ = ["ForeignPublisher", "INPUT_TOPICS", "PublisherWatch", "UNKNOWN_NODE_NAME",
+           "foreign_publishers"]
 
 #: The topics some node of the graph subscribes to (the others, /lpre/outputs and
 #: /lpre/controller_status, only the recorder hears): a foreign publisher on one of
@@ -45,6 +46,11 @@ class ForeignPublisher:
         return f"{ns}/{self.node_name} publishes {self.topic}"
 
 
+#: What the rmw reports as the node name of an endpoint discovered before its participant's
+#: node information (rmw_dds_common's placeholder).
+UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
+
+
 def foreign_publishers(node: Node, topics: Collection[str] | None = None,
                        also_allowed: Collection[str] = ()) -> list[ForeignPublisher]:
     """The publishers of `topics` (default: every contract topic) named neither as the
@@ -53,6 +59,8 @@ def foreign_publishers(node: Node, topics: Collection[str] | None = None,
     for topic in itf.TOPIC_OWNERS if topics is None else topics:
         owners = set(itf.owners_of(topic)) | set(also_allowed)
         for info in node.get_publishers_info_by_topic(topic):
+            if info.node_name == UNKNOWN_NODE_NAME:
+                continue  # discovered before its node's name: judged at the next look
             if info.node_name not in owners:
                 found.append(ForeignPublisher(topic, info.node_name, info.node_namespace))
     return sorted(found, key=lambda f: (f.topic, f.node_name, f.node_namespace))
