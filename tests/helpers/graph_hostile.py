@@ -1,6 +1,7 @@
 """A hostile publisher on one topic of the graph: well-formed false messages (future
 ticks, duplicates, the past, forged codes in the owner's name), and malformed ones
-(wrong size, wrong labels, NaN/Inf, 1e300 and 1e10 stamps), until stopped.
+(wrong size, wrong labels, a label that is not UTF-8, NaN/Inf, 1e300 and 1e10 stamps),
+until stopped.
 
 python tests/helpers/graph_hostile.py TOPIC [--period-s 0.005]
 """
@@ -13,6 +14,7 @@ import time
 
 import numpy as np
 import rclpy
+from rclpy.serialization import serialize_message
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from lpre_plant.graph import authentication as auth
@@ -24,7 +26,9 @@ CFG = RunConfig()
 VALUES = {itf.TOPIC_STATE: np.full(12, 1.1), itf.TOPIC_ANGLES: nominal_angles(),
           itf.TOPIC_ANGLES_CMD: nominal_angles(), itf.TOPIC_SECTIONS_CMD: 0.5 * section_max(),
           itf.TOPIC_REFERENCE: np.concatenate([np.ones(12), 0.5 * section_max()]),
-          itf.TOPIC_SETPOINT: np.array([0.7, 5.25, 6.0, 1.0])}
+          # a feasible setpoint no throttle run publishes (MR_PI 5.3): were it taken, the
+          # preprocessor's references would show it
+          itf.TOPIC_SETPOINT: np.array([0.85, 5.3, 6.0, 1.0])}
 
 
 def raw(label: str, data: list[float], size: int | None = None) -> Float64MultiArray:
@@ -35,7 +39,16 @@ def raw(label: str, data: list[float], size: int | None = None) -> Float64MultiA
     return m
 
 
-def batch(topic: str, i: int) -> list[Float64MultiArray]:
+def not_utf8(msg: Float64MultiArray) -> bytes:
+    """`msg` serialized with the bytes of its first value name made invalid UTF-8."""
+    good = serialize_message(msg)
+    name = msg.layout.dim[0].label.split(",")[1].encode()
+    bad = good.replace(name, b"\xff\xfe" + name[2:], 1)
+    assert bad != good
+    return bad
+
+
+def batch(topic: str, i: int) -> list[Float64MultiArray | bytes]:
     names = itf.VECTOR_TOPICS[topic].names
     v = VALUES[topic]
     label = itf.label_for(names)
@@ -49,6 +62,7 @@ def batch(topic: str, i: int) -> list[Float64MultiArray]:
         forged,  # a code in the owner's name, made with another key
         raw(label, [future, *v.tolist()[:-1]]),  # wrong size
         raw("t," + ",".join("x" for _ in names), [future, *v.tolist()]),  # wrong labels
+        not_utf8(itf.pack(future, v, names)),  # a label that is not UTF-8 (serialized)
         raw(label, [future, math.nan, *v.tolist()[1:]]),  # NaN
         raw(label, [future, math.inf, *v.tolist()[1:]]),  # Inf
         raw(label, [1e300, *v.tolist()]),  # 1e300 stamp

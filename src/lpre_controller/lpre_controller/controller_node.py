@@ -101,8 +101,10 @@ class ControllerNode(Node):
         self.reference_t = float("nan")  # the stamp of the reference in force (status)
         self.scaling = engine_scaling(build_engine())
         # references: never going back, at most 1 s after the newest state taken
+        # a deep queue: a foreign latched reference must not displace the owner's one
         self.reference_in = VectorInput(self, itf.TOPIC_REFERENCE, self.on_reference,
-                                        rule=NonDecreasing(self._now, t_max=self.config.t_end_s))
+                                        rule=NonDecreasing(self._now, t_max=self.config.t_end_s),
+                                        depth=100)
         self.state_in: VectorInput | None = None
         self.ready: WhenMatched | None = None
         self.extra = declare_extra_subscribers(self)

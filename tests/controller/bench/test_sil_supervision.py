@@ -108,12 +108,12 @@ def test_the_launcher_stopped_by_a_signal_stops_every_node_and_keeps_the_recordi
 
 @pytest.mark.parametrize(("behaviour", "message"), [
     ("exit", "the run failed: preproc exited with code 0 before the run started; see "),
-    ("silent", "the run failed: the preprocessor published no reference within 10 s; see "),
+    ("silent", "the run failed: the preprocessor published no reference within 3 s; see "),
 ], ids=["exits", "never-publishes"])
 def test_a_preprocessor_that_does_not_publish_is_named(ros_env, tmp_path, behaviour, message):
     out = tmp_path / "run"
     t0 = time.monotonic()
-    proc = _launch(ros_env, out, "--timeout", "10",
+    proc = _launch(ros_env, out, "--timeout", "3",
                    script=(str(HELPERS / "sil_stand_in.py"), "preproc", behaviour))
     text, _ = proc.communicate(timeout=120)
 

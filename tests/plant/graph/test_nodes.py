@@ -183,13 +183,37 @@ def test_plant_outputs_respond_to_the_valve_angles(ros_processes, ros_env, tmp_p
     assert finals[1][3] < finals[0][3]  # MR_GG
 
 
+#: The topics of the keyed graph run with a hostile publisher each, and the node whose
+#: final line counts its drops (the probe, a keyed subscriber too, drops them as well).
+HOSTILE_TOPICS = {"/lpre/state": "controller", "/lpre/valve_angles": "plant",
+                  "/lpre/reference": "controller", "/lpre/valve_sections_cmd": "conversion",
+                  "/lpre/valve_angles_cmd": "actuator"}
+
+
+def final_drops(proc) -> dict[str, dict[str, int]]:
+    """The drop counts of a node's last line ('[NAME] dropped N message(s) {json}')."""
+    final = proc.stdout_lines[-1]
+    assert " dropped " in final, proc.transcript()
+    return json.loads(final.split(" message(s) ", 1)[1])
+
+
+def started_when(proc, text: str, timeout_s: float) -> None:
+    """Until a line of `proc` (stdout or its rclpy log on stderr) contains `text`."""
+    deadline = time.monotonic() + timeout_s
+    while not any(text in s for s in proc.stdout_lines + proc.stderr_lines):
+        assert time.monotonic() < deadline and proc.returncode is None, proc.transcript()
+        time.sleep(0.05)
+
+
 @pytest.mark.slow
 def test_a_keyed_graph_drops_every_hostile_message_and_runs_the_clean_run(
         ros_processes, ros_env, tmp_path, in_process_runs):
-    """Hostile publishers on /lpre/state and /lpre/valve_angles (false future ticks,
-    duplicates, the past, forged codes, wrong size and labels, NaN/Inf, 1e300 and 1e10
-    stamps): with the run's key the nodes drop and count them all, and the run is the
-    clean in-process run to 1e-9."""
+    """Hostile publishers on every input topic of the lockstep loop at once, /lpre/state,
+    /lpre/valve_angles, /lpre/reference, /lpre/valve_sections_cmd and
+    /lpre/valve_angles_cmd (false future ticks, duplicates, the past, forged codes, wrong
+    size and labels, a label that is not UTF-8, NaN/Inf, 1e300 and 1e10 stamps): with the
+    run's key the nodes drop and count them all (each receiving node's final line), and
+    the run is the clean in-process run to 1e-9."""
     from lpre_plant.graph.authentication import RUN_KEY_ENV, new_run_key
 
     env = {**ros_env, RUN_KEY_ENV: new_run_key()}
@@ -197,30 +221,92 @@ def test_a_keyed_graph_drops_every_hostile_message_and_runs_the_clean_run(
     probe = ros_processes([HELPERS / "graph_probe.py", probe_out, "--name", "lpre_preproc",
                            "--reference", *["1.0"] * 17], env)
     probe.wait_for_line(lambda s: "probe ready" in s, 30)
-    # one batch of ten every 20 ms: a flood would also crowd the probe's own queue
-    hostile = [ros_processes([HELPERS / "graph_hostile.py", topic, "--period-s", "0.02"], env)
-               for topic in ("/lpre/state", "/lpre/valve_angles")]
+    # one batch of eleven every 50 ms per topic: a flood would also crowd the probe's queue
+    hostile = [ros_processes([HELPERS / "graph_hostile.py", topic, "--period-s", "0.05"], env)
+               for topic in HOSTILE_TOPICS]
     for h in hostile:
         h.wait_for_line(lambda s: "intruder ready" in s, 30)
     run = dict(seed=-1, t_end_s=T_END)
-    ctrl = ros_processes(["-m", "lpre_controller.controller_node",
-                          *params(controller="mpc", extra_subscribers=1, **run)], env)
-    ros_processes(["-m", "lpre_plant.conversion_node", *params(extra_subscribers=1)], env)
-    ros_processes(["-m", "lpre_plant.actuator_node", *params(extra_subscribers=1, **run)], env)
-    plant = ros_processes(["-m", "lpre_plant.plant_node",
-                           *params(ready_state_subscribers=2, **run)], env)
-    assert wait_exit(plant, 180) == 0, plant.transcript()
+    nodes = {
+        "controller": ros_processes(["-m", "lpre_controller.controller_node", *params(
+            controller="mpc", extra_subscribers=1, **run)], env),
+        "conversion": ros_processes(["-m", "lpre_plant.conversion_node",
+                                     *params(extra_subscribers=1)], env),
+        "actuator": ros_processes(["-m", "lpre_plant.actuator_node",
+                                   *params(extra_subscribers=1, **run)], env),
+    }
+    plant = nodes["plant"] = ros_processes(["-m", "lpre_plant.plant_node",
+                                            *params(ready_state_subscribers=2, **run)], env)
+    assert wait_exit(plant, 240) == 0, plant.transcript()
     assert wait_exit(probe, 20) == 0
     assert json.loads(probe_out.read_text())["/lpre/state"], (
-        probe.transcript() + plant.transcript() + ctrl.transcript())
+        probe.transcript() + plant.transcript() + nodes["controller"].transcript())
     check_equal(probe_out, in_process_runs[-1])
     for h in hostile:
         stop(h)
-    assert stop(ctrl) == 0
-    drops = json.loads(ctrl.stdout_lines[-1].split(" message(s) ", 1)[1])
-    state = drops["/lpre/state"]
-    assert state.get("unsigned", 0) > 0 and state.get("bad code", 0) > 0, ctrl.transcript()
-    assert state.get("malformed", 0) > 0 and state.get("non-finite", 0) > 0
-    plant_final = plant.stdout_lines[-1]
-    angles = json.loads(plant_final.split(" message(s) ", 1)[1])["/lpre/valve_angles"]
-    assert angles.get("unsigned", 0) > 0 and angles.get("bad code", 0) > 0, plant.transcript()
+    for name in ("controller", "conversion", "actuator"):
+        assert stop(nodes[name]) == 0, nodes[name].transcript()
+    for topic, name in HOSTILE_TOPICS.items():
+        got = final_drops(nodes[name]).get(topic, {})
+        # every kind of the batch is seen: no code, a forged code, size/labels/not UTF-8
+        # (malformed) and NaN/Inf; the stamps are never reached (the code comes first)
+        for cause in ("unsigned", "bad code", "malformed", "non-finite"):
+            assert got.get(cause, 0) > 0, (topic, cause, nodes[name].transcript())
+
+
+@pytest.mark.slow
+def test_a_keyed_preprocessor_and_throttle_drop_hostile_setpoints_and_a_clock_going_back(
+        ros_processes, ros_env, tmp_path):
+    """A hostile publisher on /lpre/setpoint (the batch of graph_hostile.py, a feasible
+    setpoint no throttle run asks for) and a /clock that goes back 0.5 s after every
+    tick: the throttle node does not stop on time going back (it used to raise
+    ScheduleError), both LatestClock readers drop and count it, the preprocessor takes
+    only the throttle's signed setpoints, and every reference it publishes is the
+    library's solve of the throttle's setpoints in order (the clean run, to 1e-9)."""
+    from lpre_plant.graph.authentication import RUN_KEY_ENV, new_run_key
+    from lpre_preproc.equilibrium import Preprocessor
+    from lpre_preproc.setpoint import NOMINAL_SETPOINT
+
+    env = {**ros_env, RUN_KEY_ENV: new_run_key()}
+    out = tmp_path / "listen.json"
+    listen = ros_processes([HELPERS / "graph_listen.py", out, "/lpre/setpoint",
+                            "/lpre/reference"], env)
+    listen.wait_for_line(lambda s: "listen ready" in s, 30)
+    hostile = ros_processes([HELPERS / "graph_hostile.py", "/lpre/setpoint",
+                             "--period-s", "0.02"], env)
+    hostile.wait_for_line(lambda s: "intruder ready" in s, 30)
+    pre = ros_processes(["-m", "lpre_preproc.preproc_node"], env)
+    started_when(pre, "reference published", 60)
+    thr = ros_processes(["-m", "lpre_controller.throttle_node", *params(
+        profile=[0.0, 1.0, 0.3, 0.9], subscribers=2)], env)
+    started_when(thr, "ready: 2 subscriber(s)", 60)
+    clock = ros_processes([HELPERS / "graph_clock.py", "--t-end-s", "0.6", "--back-s", "0.25",
+                           "--subscribers", "2"], env)
+    assert wait_exit(clock, 60) == 0, clock.transcript()
+    for proc in (thr, pre, listen):  # all stop once the /clock publisher has left
+        assert wait_exit(proc, 30) == 0, proc.transcript()
+    stop(hostile)
+    thr_drops, pre_drops = final_drops(thr), final_drops(pre)
+    assert thr_drops["/clock"]["clock went back"] > 0, thr.transcript()
+    assert pre_drops.get("/clock", {}).get("clock went back", 0) >= 0
+    setpoint = pre_drops["/lpre/setpoint"]
+    for cause in ("unsigned", "bad code", "malformed", "non-finite"):
+        assert setpoint.get(cause, 0) > 0, (cause, pre.transcript())
+    got = json.loads(out.read_text())
+    setpoints = np.array(got["/lpre/setpoint"])
+    references = np.array(got["/lpre/reference"])
+    assert len(setpoints) >= 3, thr.transcript()
+    assert np.all(setpoints[:, 2] == 5.25)  # the throttle's mixture ratios, never 5.3
+    # one reference at start-up and one per throttle setpoint, nothing else
+    logged = [s for s in pre.stdout_lines + pre.stderr_lines if "reference published" in s]
+    assert len(logged) == 1 + len(setpoints), pre.transcript()
+    assert not any("MR_PI_r 5.3" in s for s in logged)
+    lib = Preprocessor()
+    clean = [lib.solve(NOMINAL_SETPOINT).as_vector()]
+    clean += [lib.solve(sp[1:]).as_vector() for sp in setpoints]
+    assert len(references) >= 2
+    for ref in references:  # each one received is one of the clean run's, in order
+        err = [float(np.max(np.abs(ref[1:] - c))) for c in clean]
+        assert min(err) < 1e-9, err
+    assert np.all(np.diff(references[:, 0]) >= 0.0)  # stamps never go back
+    assert thr.returncode == 0

@@ -79,10 +79,13 @@ class VectorInput:
 
     def __init__(self, node: Node, topic: str,
                  on_value: Callable[[float, np.ndarray], None] | None = None,
-                 latest_only: bool = False, rule: StampRule | None = None) -> None:
+                 latest_only: bool = False, rule: StampRule | None = None,
+                 depth: int | None = None) -> None:
         """latest_only: keep only the newest message in the reader's queue
         (depth 1), for a node that samples its input on its own clock.
-        rule: the stamps expected (admission.TickSequence / NonDecreasing)."""
+        rule: the stamps expected (admission.TickSequence / NonDecreasing).
+        depth: the reader's queue depth instead of the contract's (a latched topic read
+        with depth 1 lets a foreign publisher's latched sample hide the owner's)."""
         self.node, self.topic = node, topic
         self.names = itf.VECTOR_TOPICS[topic].names
         self.on_value = on_value
@@ -93,6 +96,8 @@ class VectorInput:
         qos = itf.qos_for(topic).to_rclpy()
         if latest_only:
             qos.depth = 1
+        elif depth is not None:
+            qos.depth = depth
         _inputs(node).append(self)
         self.sub = node.create_subscription(Float64MultiArray, topic, self.on_message, qos)
 
