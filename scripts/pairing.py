@@ -7,7 +7,7 @@ nominal, minimum (0.7) and maximum (1.2) points: the RGA diagonal and the
 eigenvalues of G_p diag(1/g_ii) of the steady-state gain of the linearised f_s
 (`lpre_controller.baselines.pairing`), for the PID's pairing and for the
 structure whose RGA diagonal is closest to one, then the structures that are
-integral-controllable at all three points. No options; exit status 0.
+integral-controllable at all three points. No options (one is one line, exit 2); exit 0.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import numpy as np
 
 from lpre_controller.baselines.pairing import best, check_structures, in_use, tracked_gain
 from lpre_controller.bench.tuning import point_references
+from lpre_plant.cli.arg_types import ArgumentParser
 from lpre_plant.model.nlss import build_fs
 
 
@@ -40,6 +41,7 @@ def diag(d: np.ndarray) -> str:
 
 
 def main() -> int:
+    ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
     refs, _ = point_references()
     fs = build_fs()
     gains = {name: tracked_gain(fs, ref.x_r, ref.u_r) for name, ref in refs.items()}

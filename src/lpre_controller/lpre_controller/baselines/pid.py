@@ -18,11 +18,14 @@ low-gain integral loop G diag(1/g_ii) has eigenvalues in the right half plane
 throughout (min real part 0.08): decentralised integral control is possible.
 MR_CC <- VCO and MR_PI <- VGC, tried first, give RGA elements of -22 and
 drift to saturation (docs/controllers.md). Of all 120 structures (held valve,
-pairing) the one with the RGA diagonal closest to one (VCH held: p_CC <- VCO,
-MR_CC <- VGH, MR_GG <- VGC, MR_PI <- VGO) has an eigenvalue of G diag(1/g_ii)
-near -5 at the three points (not integral-controllable), so this pairing is
-kept. Its slow direction (eigenvalue 0.08 against up to 1.8) is removed by the
-static decoupler `decoupler` (in use): D = G_p^{-1} diag(G_p) of the paired
+pairing) the one with the RGA diagonal closest to one, by the sum of (ln lambda_ii)^2
+over the three points (VCH held: p_CC <- VCO, MR_CC <- VGH, MR_GG <- VGC,
+MR_PI <- VGO), has an eigenvalue of G diag(1/g_ii) near -5 at the three points (not
+integral-controllable); 16 structures are integral-controllable at all three, and
+this pairing, one of them (4th by that measure), is kept for its physical roles
+(`baselines.pairing`, `scripts/pairing.py` prints the table). Its slow direction
+(eigenvalue 0.08 against up to 1.8) is removed by the static decoupler `decoupler`
+(in use): D = G_p^{-1} diag(G_p) of the paired
 4 x 4 steady-state gain G_p between the loops' outputs and the valves, so each
 loop sees only its own steady-state gain; back-calculation maps the clipped
 part back to the loops through D^{-1}.
