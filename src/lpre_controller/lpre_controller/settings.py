@@ -153,6 +153,19 @@ def _set(obj: object, name: str, value: Any) -> None:
     object.__setattr__(obj, name, value)
 
 
+def _check_offset_free(obj: Any) -> None:
+    """Check and normalise the offset-free fields that MPCSettings and LQRSettings share
+    (the same correction, mpc/offset_free.py)."""
+    if not isinstance(obj.offset_free, bool):
+        raise ControllerError(f"offset_free: expected a bool, got {obj.offset_free!r}")
+    _set(obj, "offset_free_gain", _scalar("offset_free_gain", obj.offset_free_gain, hi=1.0))
+    _set(obj, "offset_free_max_shift", _scalar("offset_free_max_shift",
+                                               obj.offset_free_max_shift))
+    _set(obj, "offset_free_gate", _scalar("offset_free_gate", obj.offset_free_gate))
+    _set(obj, "offset_free_gate_s", _scalar("offset_free_gate_s", obj.offset_free_gate_s,
+                                            lo_open=False))
+
+
 class _FromDict:
     """`from_dict`: settings from a plain mapping (YAML, ROS parameters); unknown keys raise."""
 
@@ -269,15 +282,7 @@ class MPCSettings(_FromDict):
         _set(self, "max_cuts", _integer("max_cuts", self.max_cuts, 0))
         _set(self, "daqp_primal_tol", _scalar("daqp_primal_tol", self.daqp_primal_tol,
                                               hi=1e-3))
-        if not isinstance(self.offset_free, bool):
-            raise ControllerError(f"offset_free: expected a bool, got {self.offset_free!r}")
-        _set(self, "offset_free_gain", _scalar("offset_free_gain", self.offset_free_gain,
-                                               hi=1.0))
-        _set(self, "offset_free_max_shift", _scalar("offset_free_max_shift",
-                                                    self.offset_free_max_shift))
-        _set(self, "offset_free_gate", _scalar("offset_free_gate", self.offset_free_gate))
-        _set(self, "offset_free_gate_s", _scalar("offset_free_gate_s", self.offset_free_gate_s,
-                                                 lo_open=False))
+        _check_offset_free(self)
 
 
     @property
@@ -327,15 +332,7 @@ class LQRSettings(_FromDict):
         _set(self, "s_diag", _vector("s_diag", self.s_diag, 4, positive=True))
         _set(self, "k_i_diag_1_s", _vector("k_i_diag_1_s", self.k_i_diag_1_s, 4,
                                            positive=True))
-        if not isinstance(self.offset_free, bool):
-            raise ControllerError(f"offset_free: expected a bool, got {self.offset_free!r}")
-        _set(self, "offset_free_gain", _scalar("offset_free_gain", self.offset_free_gain,
-                                               hi=1.0))
-        _set(self, "offset_free_max_shift", _scalar("offset_free_max_shift",
-                                                    self.offset_free_max_shift))
-        _set(self, "offset_free_gate", _scalar("offset_free_gate", self.offset_free_gate))
-        _set(self, "offset_free_gate_s", _scalar("offset_free_gate_s", self.offset_free_gate_s,
-                                                 lo_open=False))
+        _check_offset_free(self)
 
 
 

@@ -23,8 +23,9 @@ import numpy as np
 
 from lpre_plant.errors import ParameterError
 
-__all__ = ["RUN_KEY_ENV", "RUN_KEY_BYTES", "new_run_key", "run_key_from_env", "MAC_PREFIX",
-           "MAC_BYTES", "message_code", "mac_label", "parse_mac_label", "sign", "verify"]
+__all__ = ["RUN_KEY_ENV", "RUN_KEY_BYTES", "new_run_key", "decode_run_key", "run_key_from_env",
+           "MAC_PREFIX", "MAC_BYTES", "message_code", "mac_label", "parse_mac_label", "sign",
+           "verify"]
 
 #: Environment variable that carries the run's key (hex) to the nodes of one graph.
 RUN_KEY_ENV = "LPRE_RUN_KEY"
@@ -37,6 +38,15 @@ def new_run_key() -> str:
     return secrets.token_hex(RUN_KEY_BYTES)
 
 
+def decode_run_key(text: str) -> bytes | None:
+    """The key written as hex in `text`; None unless it is exactly RUN_KEY_BYTES bytes."""
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        return None
+    return key if len(key) == RUN_KEY_BYTES else None
+
+
 def run_key_from_env(env: Mapping[str, str] | None = None) -> bytes | None:
     """The run's key from the environment; None where none is set (a node started alone).
 
@@ -46,11 +56,8 @@ def run_key_from_env(env: Mapping[str, str] | None = None) -> bytes | None:
     text = (os.environ if env is None else env).get(RUN_KEY_ENV, "")
     if not text:
         return None
-    try:
-        key = bytes.fromhex(text)
-    except ValueError:
-        key = b""
-    if len(key) != RUN_KEY_BYTES:
+    key = decode_run_key(text)
+    if key is None:
         raise ParameterError(f"environment variable {RUN_KEY_ENV} must be "
                              f"{2 * RUN_KEY_BYTES} hex digits (got {len(text)} characters)")
     return key

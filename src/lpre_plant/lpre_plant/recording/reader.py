@@ -31,7 +31,7 @@ from mcap.records import Statistics
 from lpre_plant.errors import MessageError, RecordingError
 from lpre_plant.graph import contract as itf
 from lpre_plant.graph.admission import Admission, Cause, NonDecreasing
-from lpre_plant.graph.authentication import RUN_KEY_BYTES
+from lpre_plant.graph.authentication import RUN_KEY_BYTES, decode_run_key
 from lpre_plant.recording.cdr import decode_clock_ns, decode_vector_message, plausible_ns
 from lpre_plant.recording.layout import (
     MAX_PLAUSIBLE_TIME_NS,
@@ -303,11 +303,8 @@ def run_key(metadata: Mapping[str, Mapping[str, str]]) -> bytes | None:
     text = metadata.get(RUN_METADATA, {}).get(RUN_KEY_FIELD)
     if text is None:
         return None
-    try:
-        key = bytes.fromhex(text)
-    except ValueError:
-        key = b""
-    if len(key) != RUN_KEY_BYTES:
+    key = decode_run_key(str(text))
+    if key is None:
         raise RecordingError(f"the recording's {RUN_METADATA} record holds no usable run key "
                              f"({len(text)} characters, expected {2 * RUN_KEY_BYTES} hex "
                              f"digits)")
