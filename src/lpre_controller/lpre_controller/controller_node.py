@@ -27,6 +27,7 @@ import dataclasses
 import enum
 import sys
 import time
+from typing import Any
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
@@ -99,6 +100,7 @@ class ControllerNode(Node):
         self.pub_status = vector_publisher(self, itf.TOPIC_CONTROLLER_STATUS)
         self.references_refused = 0
         self.reference_t = float("nan")  # the stamp of the reference in force (status)
+        self._pending_reference: tuple[float, Any] | None = None  # newest, for the next step
         self.scaling = engine_scaling(build_engine())
         # references: never going back, at most 1 s after the newest state taken
         # a deep queue: a foreign latched reference must not displace the owner's one
@@ -143,16 +145,24 @@ class ControllerNode(Node):
             self.get_logger().error(f"refused the reference of t = {t:.3f} s: it violates the "
                                     f"operational limits ({what}); keeping the last one")
             return
-        self.controller.set_reference(ref, self.u_prev)
-        self.reference_t = t
-        self.get_logger().info(f"reference received (t = {t:.3f} s): p_CC_r {ref[2]:.4f}; "
-                               "re-linearised")
+        if self.state_in is not None or self.ready is not None:
+            # running: the newest reference is applied at the next control step, so a
+            # backlog in the (deep) queue costs one re-linearisation, not one per message
+            self._pending_reference = (t, ref)
+            return
+        self._apply_reference(t, ref)
         if self.state_in is None and self.ready is None:
             # listen to the plant only once the conversion hears us: the plant
             # starts when it sees this subscription, so the chain is complete
             self.ready = WhenMatched(
                 self, [(self.pub_cmd, 1 + self.extra), (self.pub_status, self.extra)],
                 self.on_conversion_listening)
+
+    def _apply_reference(self, t: float, ref) -> None:
+        self.controller.set_reference(ref, self.u_prev)
+        self.reference_t = t
+        self.get_logger().info(f"reference received (t = {t:.3f} s): p_CC_r {ref[2]:.4f}; "
+                               "re-linearised")
 
     def on_conversion_listening(self) -> None:
         if self.mode == RunMode.LOCKSTEP:  # every state, each control tick answered
@@ -189,6 +199,9 @@ class ControllerNode(Node):
 
     def control(self, t: float, x) -> None:
         t0 = time.perf_counter()
+        if self._pending_reference is not None:
+            self._apply_reference(*self._pending_reference)
+            self._pending_reference = None
         miss = 0
         try:
             u, st = self.controller.step(x, t)
@@ -216,8 +229,9 @@ class ControllerNode(Node):
 
 
 def _serve(node: ControllerNode) -> None:
-    # the 1 kHz states are pumped; realtime samples the newest after each take
-    spin_until(node, node.watchdog.stalled, {itf.TOPIC_STATE},
+    # the 1 kHz states are pumped, and the references (a throttle run's backlog is taken
+    # at once, the newest applied); realtime samples the newest state after each take
+    spin_until(node, node.watchdog.stalled, {itf.TOPIC_STATE, itf.TOPIC_REFERENCE},
                after=node.sample if node.mode == RunMode.REALTIME else None)
     if node.watchdog.stalled():
         node.get_logger().info("the plant has left the graph (no /clock publisher)")

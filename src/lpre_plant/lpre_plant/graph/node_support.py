@@ -383,9 +383,9 @@ def run_node(name: str, make: Callable[[], NodeT], serve: Callable[[NodeT], int 
     except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C / SIGINT
         _ignore_stop_signals()
         code = interrupted
-    except Exception:
+    except Exception as err:
         _ignore_stop_signals()
-        if _context_ok():
+        if _context_ok() and not _interrupted_call(err):
             raise
         # a stop signal shut rclpy's context down in the middle of a call (a take or a
         # publish fails on the invalid context): the node was stopped, not broken
@@ -408,6 +408,12 @@ def _ignore_stop_signals() -> None:
     must not interrupt its clean-up with a traceback: the stop is already under way."""
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
+
+
+def _interrupted_call(err: Exception) -> bool:
+    """A stop signal that landed inside an rclpy call: pybind11 turns the pending
+    KeyboardInterrupt into this RuntimeError while it converts the call's result."""
+    return isinstance(err, RuntimeError) and "Unable to convert call argument" in str(err)
 
 
 def _context_ok() -> bool:
