@@ -13,10 +13,14 @@ def test_replay_resets_the_plant_and_repeats_the_open_loop_run():
     plant = build_plant()
     run = run_open_loop(plant, 0.2)
 
-    wall_a, x_a = replay(plant, run.alpha)
-    wall_b, x_b = replay(plant, run.alpha)
+    lit = plant.ignition_times()
+    assert lit[0] < 0.2  # the starter was lit in the run, so the replay must light it too
+
+    wall_a, x_a = replay(plant, run.alpha, lit)
+    wall_b, x_b = replay(plant, run.alpha, lit)
 
     assert x_a.shape == (len(run.alpha), 12)
     assert wall_a > 0.0 and wall_b > 0.0
     assert np.array_equal(x_a, x_b)
-    assert np.all(np.isfinite(x_a))
+    # the replay is the run: same angles, same ignition, same states (to the rounding of t)
+    assert np.allclose(x_a, run.x, rtol=1e-9, atol=1e-12)

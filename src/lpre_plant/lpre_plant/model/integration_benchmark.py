@@ -24,9 +24,11 @@ T_END_S = 3.0
 REFERENCE_STEP_S = 1e-5
 
 
-def replay(plant: Plant, alpha: np.ndarray) -> tuple[float, np.ndarray]:
-    """(wall time [s], measured states) of `plant` reset and stepped through the angles."""
+def replay(plant: Plant, alpha: np.ndarray, ignition_s: np.ndarray) -> tuple[float, np.ndarray]:
+    """(wall time [s], measured states) of `plant` reset and stepped through the angles,
+    with the starter and igniters lit at ignition_s (`Plant.ignition_times` of the run)."""
     plant.reset()
+    plant.set_ignition_times(ignition_s)
     x = np.empty((len(alpha), 12))
     t0 = time.perf_counter()
     for k, a in enumerate(alpha):
@@ -40,10 +42,11 @@ def integration_rows(repeat: int) -> Iterator[str]:
     t0 = time.perf_counter()
     fast = build_plant()
     alpha = run_open_loop(fast, T_END_S).alpha
+    lit = fast.ignition_times()
     yield f"build + first run (includes compiling the tick): {time.perf_counter() - t0:.2f} s"
-    t_fast, x_fast = min((replay(fast, alpha) for _ in range(repeat)), key=lambda r: r[0])
+    t_fast, x_fast = min((replay(fast, alpha, lit) for _ in range(repeat)), key=lambda r: r[0])
     cv = Plant(method="cvodes")
-    t_cv, x_cv = replay(cv, alpha)
+    t_cv, x_cv = replay(cv, alpha, lit)
     ref_step = fast.reference_step_function(REFERENCE_STEP_S,
                                             int(round(PLANT_TICK_S / REFERENCE_STEP_S)))
     z = np.r_[fast.initial_state(), 0.0]

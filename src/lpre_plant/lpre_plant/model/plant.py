@@ -11,7 +11,8 @@ Built from the same components as f_c (components.py) but genuinely richer
 * heat loss of the hot gas to the turbine manifold walls;
 * turbine nozzles with a subsonic/choked flow function against an exhaust
   pressure that rises with flow; chamber throat against ambient pressure;
-* the solid-propellant starter flow, GG and chamber ignition;
+* the solid-propellant starter flow, GG and chamber ignition, each lit when
+  its command arrives (`apply_events`) plus the engine's ignition delay;
 * valve angles as inputs, through the valve characteristics (valves.py).
 
 22 states, SI units:
@@ -45,11 +46,18 @@ import numpy as np
 from lpre_plant.errors import IntegrationError, ModelError
 from lpre_plant.model import components as cmp
 from lpre_plant.model import thermo
+from lpre_plant.model.faults import PLANT_FAULT_CHANNELS, Faults
 from lpre_plant.model.nlss import engine_scaling
 from lpre_plant.model.parameters import Engine, build_engine
 from lpre_plant.model.scaling import STATE_NAMES
 from lpre_plant.model.smooth import safe_ratio, smooth_pos
-from lpre_plant.model.start_sequence import Dispersion, StartSequence, nominal_sequence
+from lpre_plant.model.start_sequence import (
+    EVENT_NAMES,
+    NEVER_S,
+    Dispersion,
+    StartSequence,
+    nominal_sequence,
+)
 from lpre_plant.model.valves import VALVE_SPECS, section
 
 __all__ = ["PLANT_STATE_NAMES", "Plant", "build_plant", "plant_rhs_function"]
@@ -74,25 +82,61 @@ def _smoothstep(t, t0, t1):
     return x * x * (3.0 - 2.0 * x)
 
 
-# The run parameters: what a seed changes in the plant (sequence timing and
-# plant dispersions). They are inputs of the compiled plant, not constants, so
-# one compiled tick serves every run of an engine design.
+# The run parameters: what a seed changes in the plant (the starter, the plant
+# dispersions) and when the starter and the igniters were lit (NEVER_S until
+# their commands arrive). They are inputs of the compiled plant, not constants,
+# so one compiled tick serves every run of an engine design.
 RUN_PARAMETER_NAMES = (
     "starter_ignition_s", "starter_burn_s", "starter_rise_s", "starter_tail_s",
     "starter_peak_kg_s", "gg_ignition_s", "cc_ignition_s",
     "pump_head_scale_h", "pump_head_scale_o", "line_loss_scale",
     "cstar_efficiency_scale", "turbine_efficiency_scale",
-)
+) + tuple(f"{ch}_fault_{part}" for ch in PLANT_FAULT_CHANNELS
+          for part in ("t_s", "ramp_s", "gain"))
+# The fault channels (faults.py) follow the twelve above, three entries each: onset,
+# ramp and gain g of the factor 1 + g s(t) (`_fault_factor`). Without a fault: onset
+# NEVER_S, ramp 0 and g = 0, so the factor is exactly 1 and the run bit-identical to
+# one of a plant that has no fault channels.
+_FAULT_BASE = 12
+# A step (ramp_s = 0) is a C1 ramp this short [s] [est: far below the 0.25 ms
+# Rosenbrock substep; a step at a grid time is then taken at that time].
+_FAULT_STEP_S = 1e-6
 
 
-def run_parameters(seq: StartSequence, disp: Dispersion) -> np.ndarray:
-    """The run-parameter vector (RUN_PARAMETER_NAMES order) of a sequence and dispersion."""
+#: Where the ignition time of each discrete command (EVENT_NAMES order) sits in theta.
+EVENT_PARAMETER_INDEX = tuple(RUN_PARAMETER_NAMES.index(n) for n in (
+    "starter_ignition_s", "gg_ignition_s", "cc_ignition_s"))
+
+
+def run_parameters(seq: StartSequence, disp: Dispersion,
+                   ignition_s: tuple[float, float, float] = (NEVER_S,) * 3,
+                   faults: Faults | None = None) -> np.ndarray:
+    """The run-parameter vector (RUN_PARAMETER_NAMES order) of a sequence's starter, a
+    dispersion, the ignition times (EVENT_NAMES order; default: not lit) and the
+    plant's faults (default: none)."""
+    gains = {} if faults is None else faults.plant_channel_gains()
+    channels = [gains.get(ch, (NEVER_S, 0.0, 0.0)) for ch in PLANT_FAULT_CHANNELS]
     return np.array([
-        seq.starter_ignition_s, seq.starter_burn_s, seq.starter_rise_s, seq.starter_tail_s,
-        seq.starter_peak_kg_s, seq.gg_ignition_s, seq.cc_ignition_s,
+        ignition_s[0], seq.starter_burn_s, seq.starter_rise_s, seq.starter_tail_s,
+        seq.starter_peak_kg_s, ignition_s[1], ignition_s[2],
         disp.pump_head_scale[0], disp.pump_head_scale[1], disp.line_loss_scale,
         disp.cstar_efficiency_scale, disp.turbine_efficiency_scale,
+        *(v for c in channels for v in c),
     ], dtype=float)
+
+
+def fault_factors_function() -> ca.Function:
+    """CasADi Function (t, theta) -> the factor 1 + g s(t) of each fault channel
+    (PLANT_FAULT_CHANNELS order): s a C1 ramp from 0 at the onset to 1 at onset + ramp
+    (a step for ramp 0). Exactly 1 with g = 0 (no fault)."""
+    t = ca.SX.sym("t")
+    th = ca.SX.sym("theta", len(RUN_PARAMETER_NAMES))
+    out = []
+    for k in range(len(PLANT_FAULT_CHANNELS)):
+        i = _FAULT_BASE + 3 * k
+        t0, ramp, gain = th[i], th[i + 1], th[i + 2]
+        out.append(1.0 + gain * _smoothstep(t, t0, t0 + ca.fmax(ramp, _FAULT_STEP_S)))
+    return ca.Function("fault_factors", [t, th], [ca.vertcat(*out)])
 
 
 def _starter_flow(t, th):
@@ -157,7 +201,27 @@ def _gas_cavity(volume, p, e, gamma, m_in, e_in, m_out, heat):
 def plant_rhs_function(engine: Engine) -> ca.Function:
     """CasADi Function (x[22], alpha[5], t, theta) -> dx[22] of the plant, SI units.
 
-    theta: the run parameters (RUN_PARAMETER_NAMES, see `run_parameters`).
+    theta: the run parameters (RUN_PARAMETER_NAMES, see `run_parameters`), the fault
+    channels' factors taken at t (`fault_factors_function`).
+    """
+    core = _core_for(engine)
+    factors = fault_factors_function()
+    x = ca.SX.sym("x", N_PLANT)
+    alpha = ca.SX.sym("alpha", 5)
+    t = ca.SX.sym("t")
+    th = ca.SX.sym("theta", len(RUN_PARAMETER_NAMES))
+    dx = core(x, alpha, t, th, factors(t, th))
+    return ca.Function("plant_rhs", [x, alpha, t, th], [dx], ["x", "alpha", "t", "theta"], ["dx"])
+
+
+def _plant_rhs_core(engine: Engine) -> ca.Function:
+    """CasADi Function (x, alpha, t, theta, fault factors) -> dx: the plant's equations
+    with the fault channels' factors (PLANT_FAULT_CHANNELS order) as an input.
+
+    The compiled tick takes its Jacobian at held factors: a factor's time derivative
+    kept out of the Jacobian keeps its sparsity, hence every rounding of the linear
+    solves, that of a plant without fault channels (ROS2 keeps its order with an
+    approximate Jacobian: it is a W-method, Verwer et al., 1999).
     """
     d, cal, ex, reg = engine.design, engine.cal, engine.extras, engine.design.reg
     co = _plant_coefficients(engine)
@@ -165,6 +229,11 @@ def plant_rhs_function(engine: Engine) -> ca.Function:
     alpha = ca.SX.sym("alpha", 5)
     t = ca.SX.sym("t")
     th = ca.SX.sym("theta", len(RUN_PARAMETER_NAMES))
+    ff = ca.SX.sym("fault_factors", len(PLANT_FAULT_CHANNELS))
+
+    def _fault_factor(channel: str):
+        return ff[PLANT_FAULT_CHANNELS.index(channel)]
+
     (w_h, w_o, m_ph, m_po, p_ph, p_po, m_vch, m_vco, m_vgh, m_vgo,
      p_cc, e_cc, y_cc, p_gg, e_gg, y_gg, m_lth, m_vgc, p_lth, e_lth, p_vgc, e_vgc) = (
         x[i] for i in range(N_PLANT))
@@ -174,7 +243,10 @@ def plant_rhs_function(engine: Engine) -> ca.Function:
     # --- pumps, discharge manifolds, leakage, friction -----------------------
     a_h, b_h, c_h, d_h, e_h = cal.pump_h_coeffs
     a_o, b_o, c_o, d_o, e_o = cal.pump_o_coeffs
-    hs_h, hs_o = th[7], th[8]
+    # dispersion x cavitation fault (head and torque fall together: the pump's hydraulic
+    # efficiency is taken unchanged by the onset of cavitation [est])
+    hs_h = th[7] * _fault_factor("pump_head_h")
+    hs_o = th[8] * _fault_factor("pump_head_o")
     q_h, q_o = m_ph / d.rho_h_kg_m3, m_po / d.rho_o_kg_m3
     dp_pump_h = hs_h * cmp.pump_pressure_rise(d.rho_h_kg_m3, w_h, q_h, a_h, b_h, c_h)
     dp_pump_o = hs_o * cmp.pump_pressure_rise(d.rho_o_kg_m3, w_o, q_o, a_o, b_o, c_o)
@@ -187,7 +259,9 @@ def plant_rhs_function(engine: Engine) -> ca.Function:
     ls = th[9]
 
     def line_loss(name, u_valve, m):
-        k = cal.k_valve[name] / (u_valve * u_valve + reg.section**2) + cal.k_fixed[name]
+        # a blockage multiplies the fixed part (line, jacket, injector), not the valve's
+        k_fixed = cal.k_fixed[name] * _fault_factor(f"line_loss_{name.lower()}")
+        k = cal.k_valve[name] / (u_valve * u_valve + reg.section**2) + k_fixed
         return cmp.quadratic_loss(ls * k, m, eps_m)
 
     # --- ignition and combustion gas ----------------------------------------
@@ -236,7 +310,8 @@ def plant_rhs_function(engine: Engine) -> ca.Function:
     p_amb = ex.p_ambient_pa
     eta_t = cal.turbine_eta_max * ex.turbine_efficiency_trim * th[11]
 
-    def turbine(p_in, e_in_cav, area, p_in_nom, radius, omega, heat_g, volume, m_line):
+    def turbine(p_in, e_in_cav, area, p_in_nom, radius, omega, heat_g, volume, m_line,
+                eta_t):
         p_exh = p_amb + (d.p_exhaust_pa - p_amb) * p_in / p_in_nom
         m_t = cmp.nozzle_flow(area, p_in, e_in_cav, gamma_gg, p_exh, eps_p)
         dh = cmp.isentropic_enthalpy_drop(cp_over_r * e_in_cav, 1.0, gamma_gg, p_in, p_exh,
@@ -250,10 +325,12 @@ def plant_rhs_function(engine: Engine) -> ca.Function:
 
     tau_th, dp_lth, de_lth = turbine(p_lth, e_lth, cal.turbine_area_h_m2, d.p_lth_pa,
                                      d.turbine_radius_h_m, w_h, co.heat_g_lth,
-                                     d.volume_lth_m3, m_lth)
+                                     d.volume_lth_m3, m_lth,
+                                     eta_t * _fault_factor("turbine_efficiency_h"))
     tau_to, dp_vgc, de_vgc = turbine(p_vgc, e_vgc, cal.turbine_area_o_m2, d.p_vgc_pa,
                                      d.turbine_radius_o_m, w_o, co.heat_g_vgc,
-                                     d.volume_vgc_m3, m_vgc)
+                                     d.volume_vgc_m3, m_vgc,
+                                     eta_t * _fault_factor("turbine_efficiency_o"))
 
     pe = engine.extras
     dx = ca.vertcat(
@@ -275,31 +352,37 @@ def plant_rhs_function(engine: Engine) -> ca.Function:
         cmp.line_flow_derivative(p_gg, p_vgc, loss_vgc, d.inertance_vgc_1_m),
         dp_lth, de_lth, dp_vgc, de_vgc,
     )
-    return ca.Function("plant_rhs", [x, alpha, t, th], [dx], ["x", "alpha", "t", "theta"], ["dx"])
+    return ca.Function("plant_rhs_core", [x, alpha, t, th, ff], [dx])
 
 
-def _rosenbrock_tick(rhs: ca.Function, scale: np.ndarray, dt: float, n: int) -> ca.Function:
+def _rosenbrock_tick(core: ca.Function, scale: np.ndarray, dt: float, n: int) -> ca.Function:
     """n steps of the L-stable two-stage Rosenbrock method ROS2 over dt, as one
     Function (z = [x/scale, t], alpha, theta) -> z+.
 
     Linearly implicit with the exact Jacobian of the (time-augmented, scaled)
     right-hand side: (I - g h J) k1 = f(z), (I - g h J) k2 = f(z + h k1) - 2 k1,
     z+ = z + h (3 k1 + k2) / 2, g = 1 + 1/sqrt(2) (Verwer et al., 1999). The
-    linear solves are sparse QR inside the function.
+    linear solves are sparse QR inside the function. `core` is `_plant_rhs_core`:
+    f takes the fault factors at its stage's time, J at the step's start, without
+    their time derivative (see `_plant_rhs_core`).
     """
-    nx, nth = len(scale), rhs.size1_in(3)
+    nx, nth, nf = len(scale), core.size1_in(3), core.size1_in(4)
     xs, a, t, th = ca.SX.sym("xs", nx), ca.SX.sym("a", 5), ca.SX.sym("t"), ca.SX.sym("th", nth)
+    fac = ca.SX.sym("ff", nf)
     z = ca.vertcat(xs, t)
-    fz = ca.vertcat(rhs(xs * ca.DM(scale), a, t, th) / ca.DM(scale), 1.0)
-    f = ca.Function("f", [z, a, th], [fz])
-    jac = ca.Function("J", [z, a, th], [ca.jacobian(fz, z)])
+    fz = ca.vertcat(core(xs * ca.DM(scale), a, t, th, fac) / ca.DM(scale), 1.0)
+    f = ca.Function("f", [z, a, th, fac], [fz])
+    jac = ca.Function("J", [z, a, th, fac], [ca.jacobian(fz, z)])
+    factors = fault_factors_function()
     h, g = dt / n, 1.0 + 1.0 / math.sqrt(2.0)
     zz, aa, tt = ca.MX.sym("z", nx + 1), ca.MX.sym("a", 5), ca.MX.sym("th", nth)
     zk = zz
     for _ in range(n):
-        m = ca.MX.eye(nx + 1) - g * h * jac(zk, aa, tt)
-        k1 = ca.solve(m, f(zk, aa, tt), "qr")
-        k2 = ca.solve(m, f(zk + h * k1, aa, tt) - 2.0 * k1, "qr")
+        ff1 = factors(zk[nx], tt)
+        m = ca.MX.eye(nx + 1) - g * h * jac(zk, aa, tt, ff1)
+        k1 = ca.solve(m, f(zk, aa, tt, ff1), "qr")
+        z2 = zk + h * k1
+        k2 = ca.solve(m, f(z2, aa, tt, factors(z2[nx], tt)) - 2.0 * k1, "qr")
         zk = zk + 1.5 * h * k1 + 0.5 * h * k2
     return ca.Function("plant_tick", [zz, aa, tt], [zk])
 
@@ -351,6 +434,9 @@ class _BufferedCall:
         self._buf.set_arg(2, memoryview(self._th))  # type: ignore[call-arg, arg-type]
         self._buf.set_res(0, memoryview(self._out))  # type: ignore[call-arg, arg-type]
 
+    def set_theta(self, theta: np.ndarray) -> None:
+        self._th[:] = theta  # in place: the buffer holds this array's memory
+
     def __call__(self, xs: np.ndarray, alpha: np.ndarray, t: float) -> np.ndarray:
         self._z[:-1] = xs
         self._z[-1] = t
@@ -359,23 +445,30 @@ class _BufferedCall:
         return self._out[:-1].copy()
 
 
-def _cvodes_tick(rhs: ca.Function, scale: np.ndarray, dt: float, rtol: float, theta):
+class _CvodesTick:
     """CVODES (adaptive BDF, exact Jacobian) over one tick; slower, for cross-checks."""
-    nx = len(scale)
-    x, p, tau = ca.SX.sym("xs", nx), ca.SX.sym("p", 6), ca.SX.sym("tau")
-    ode = rhs(x * ca.DM(scale), p[:5], p[5] + tau, ca.DM(theta)) / ca.DM(scale)
-    f = ca.integrator("plant_cvodes", "cvodes", {"x": x, "p": p, "t": tau, "ode": ode}, 0.0, dt,
-                      {"abstol": 1e-9, "reltol": rtol, "max_num_steps": 100000})
 
-    def call(xs, alpha, t):
-        return np.asarray(f(x0=xs, p=np.r_[alpha, t])["xf"]).ravel()
+    def __init__(self, rhs: ca.Function, scale: np.ndarray, dt: float, rtol: float,
+                 theta: np.ndarray) -> None:
+        nx, nth = len(scale), len(theta)
+        x, p, tau = ca.SX.sym("xs", nx), ca.SX.sym("p", 6 + nth), ca.SX.sym("tau")
+        ode = rhs(x * ca.DM(scale), p[:5], p[5] + tau, p[6:]) / ca.DM(scale)
+        self._f = ca.integrator("plant_cvodes", "cvodes",
+                                {"x": x, "p": p, "t": tau, "ode": ode}, 0.0, dt,
+                                {"abstol": 1e-9, "reltol": rtol, "max_num_steps": 100000})
+        self._theta = np.array(theta, dtype=float)
 
-    return call
+    def set_theta(self, theta: np.ndarray) -> None:
+        self._theta[:] = theta
+
+    def __call__(self, xs, alpha, t):
+        return np.asarray(self._f(x0=xs, p=np.r_[alpha, t, self._theta])["xf"]).ravel()
 
 
 # Per-process memo of the plant right-hand side and compiled ticks per engine
 # design: every plant of a campaign or a test shares them.
 _RHS_MEMO: dict[str, ca.Function] = {}
+_CORE_MEMO: dict[str, ca.Function] = {}
 _TICK_MEMO: dict[tuple, ca.Function] = {}
 
 
@@ -386,10 +479,17 @@ def _rhs_for(engine: Engine) -> ca.Function:
     return _RHS_MEMO[key]
 
 
-def _tick_for(engine: Engine, rhs: ca.Function, scale, dt: float, n: int, jit: bool):
+def _core_for(engine: Engine) -> ca.Function:
+    key = repr(engine)
+    if key not in _CORE_MEMO:
+        _CORE_MEMO[key] = _plant_rhs_core(engine)
+    return _CORE_MEMO[key]
+
+
+def _tick_for(engine: Engine, scale, dt: float, n: int, jit: bool):
     key = (repr(engine), round(dt, 12), n, jit)
     if key not in _TICK_MEMO:
-        f = _rosenbrock_tick(rhs, scale, dt, n)
+        f = _rosenbrock_tick(_core_for(engine), scale, dt, n)
         _TICK_MEMO[key] = _compiled(f) if jit else f
     return _TICK_MEMO[key]
 
@@ -411,21 +511,25 @@ class Plant:
         substeps: int = 4,
         jit: bool = True,
         rtol: float = 1e-6,
+        faults: Faults | None = None,
     ) -> None:
         self.engine = build_engine() if engine is None else engine
         self.dispersion = Dispersion() if dispersion is None else dispersion
+        if faults is not None and not isinstance(faults, Faults):
+            raise ModelError(f"faults must be a Faults set, got {type(faults).__name__}")
+        self.faults = Faults() if faults is None else faults
         base = nominal_sequence() if sequence is None else sequence
         self.sequence = self.dispersion.apply_to_sequence(base)
         self.scaling = engine_scaling(self.engine)
         self.rhs = _rhs_for(self.engine)
-        self.theta = run_parameters(self.sequence, self.dispersion)
+        self.theta = run_parameters(self.sequence, self.dispersion, faults=self.faults)
         self._x_scale = self.state_scale()
         if method not in ("rosenbrock", "cvodes"):
             raise ModelError(f"method must be 'rosenbrock' or 'cvodes', got {method!r}")
         if not (isinstance(substeps, int) and substeps >= 1):
             raise ModelError(f"substeps must be a positive integer, got {substeps!r}")
         self.method, self.substeps, self.jit, self._rtol = method, substeps, jit, rtol
-        self._ticks: dict[float, object] = {}
+        self._ticks: dict[float, _BufferedCall | _CvodesTick] = {}
         self.reset()
 
     # -- set-up ---------------------------------------------------------------
@@ -463,12 +567,52 @@ class Plant:
         key = round(dt, 12)
         if key not in self._ticks:
             if self.method == "rosenbrock":
-                f = _tick_for(self.engine, self.rhs, self._x_scale, dt, self.substeps, self.jit)
+                f = _tick_for(self.engine, self._x_scale, dt, self.substeps, self.jit)
                 self._ticks[key] = _BufferedCall(f, self.theta)
             else:
-                self._ticks[key] = _cvodes_tick(self.rhs, self._x_scale, dt, self._rtol,
-                                                self.theta)
+                self._ticks[key] = _CvodesTick(self.rhs, self._x_scale, dt, self._rtol,
+                                               self.theta)
         return self._ticks[key]
+
+    # -- the discrete commands ------------------------------------------------
+    def ignition_times(self) -> np.ndarray:
+        """When the starter, the GG and the chamber were (or will be) lit [s]; NEVER_S
+        for those whose command has not arrived (EVENT_NAMES order)."""
+        return self.theta[list(EVENT_PARAMETER_INDEX)].copy()
+
+    def apply_events(self, t: float, levels) -> None:
+        """Take the sequence's discrete commands at time t (EVENT_NAMES order, 1 = given):
+        a command seen for the first time lights its device at t plus this engine's
+        delay for it. A command, once given, stays given (no shutdown is modelled)."""
+        lv = np.asarray(levels, dtype=float).ravel()
+        if lv.shape != (len(EVENT_NAMES),) or not np.all(np.isfinite(lv)):
+            raise ModelError(f"expected {len(EVENT_NAMES)} finite event levels "
+                             f"({', '.join(EVENT_NAMES)}), got {levels!r}")
+        times = self.ignition_times()
+        for i, (level, delay) in enumerate(zip(lv, self.event_delays_s(), strict=True)):
+            if level >= 0.5 and times[i] >= NEVER_S:
+                times[i] = float(t) + delay
+        self.set_ignition_times(times)
+
+    def event_delays_s(self) -> tuple[float, float, float]:
+        """The delay from each discrete command to its effect [s] (EVENT_NAMES order):
+        the dispersion's, plus a gg_ignition_delay fault's extra delay on the GG."""
+        starter, gg, cc = self.dispersion.event_delays_s()
+        extra = self.faults.gg_extra_delay_s
+        return (starter, gg + extra if extra else gg, cc)
+
+    def set_ignition_times(self, times) -> None:
+        """Set when the starter, the GG and the chamber light [s] (EVENT_NAMES order;
+        NEVER_S: not lit), e.g. to replay another plant's run (`ignition_times`)."""
+        tv = np.asarray(times, dtype=float).ravel()
+        if tv.shape != (len(EVENT_NAMES),) or not np.all(np.isfinite(tv)):
+            raise ModelError(f"expected {len(EVENT_NAMES)} finite ignition times, got {times!r}")
+        idx = list(EVENT_PARAMETER_INDEX)
+        if np.array_equal(self.theta[idx], tv):
+            return
+        self.theta[idx] = tv
+        for tick in self._ticks.values():
+            tick.set_theta(self.theta)
 
     # -- stepping -------------------------------------------------------------
     def step(self, alpha, dt: float) -> np.ndarray:
@@ -542,7 +686,9 @@ def build_plant(
     engine: Engine | None = None,
     dispersion: Dispersion | None = None,
     sequence: StartSequence | None = None,
+    faults: Faults | None = None,
 ) -> Plant:
-    """A ready plant at t = 0 (start command), for a dispersion (nominal by default)."""
-    return Plant(engine=engine, sequence=sequence, dispersion=dispersion)
+    """A ready plant at t = 0 (start command), for a dispersion (nominal by default) and
+    the run's faults (none by default)."""
+    return Plant(engine=engine, sequence=sequence, dispersion=dispersion, faults=faults)
 

@@ -1,25 +1,40 @@
 """One run's set-up, shared by the SIL nodes and the in-process runner.
 
-A run is a seed (the start-sequence dispersion; negative for the nominal
-engine), the sections the start sequence ramps the valves to (the nominal
-ones, or the operating point's open-loop command u_r), the continuous-phase
-window and the two clocks: the plant/actuator tick and the controller
-period. Every node of the graph and the in-process runner derive their
-initial conditions from the same `RunConfig` with the same code, so they
-start bit-identical at t_start. How the graph advances time is its
-`RunMode`, which every node parses from its `mode` parameter with
-`parse_run_mode`.
+A run is a seed (the engine's dispersion; negative for the nominal engine),
+the sections the start sequence ramps the valves to (the nominal ones, or
+the operating point's open-loop command u_r), the hand-over instant from the
+start sequence to the closed loop, the window simulated [t_start, t_end] and
+the two clocks: the plant/actuator tick and the controller period. Time runs
+on one grid from the start command, t_k = k tick, whatever t_start is.
+
+A run from t_start = 0 carries the whole start-up through the loop; a run from
+a later t_start (at most the hand-over) begins where the start sequence has
+brought the engine by then (`plant_at_start`, `servo_at_start`: the sequence's
+commands replayed in process, exactly as the graph would have carried them),
+so both give the same trajectory from t_start on. Every node of the graph and
+the in-process runner derive their initial conditions from the same
+`RunConfig` with the same code. How the graph advances time is its `RunMode`,
+which every node parses from its `mode` parameter with `parse_run_mode`.
+
+A run may carry faults (`faults`, a `lpre_plant.model.faults.Faults` set,
+none by default): `plant_at_start` builds the plant with them and
+`servo_at_start` the servos, so every process applies them the same way.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 
 import numpy as np
 
 from lpre_plant.errors import ModelError, ParameterError
-from lpre_plant.model.open_loop_run import PLANT_TICK_S, run_open_loop
+from lpre_plant.model.faults import Faults, GGIgnitionDelay
+from lpre_plant.model.open_loop_run import (
+    CONTROL_PERIOD_S,
+    PLANT_TICK_S,
+    run_open_loop,
+)
 from lpre_plant.model.plant import Plant, build_plant
 from lpre_plant.model.servo import ValveServo
 from lpre_plant.model.start_sequence import (
@@ -30,13 +45,15 @@ from lpre_plant.model.start_sequence import (
     draw_dispersion,
     nominal_sequence,
 )
-from lpre_plant.model.valves import sections_from_angles
+from lpre_plant.model.valves import angles_from_sections
 
 __all__ = ["RunConfig", "RunMode", "parse_run_mode", "dispersion_for", "base_sequence",
            "sequence_for", "servo_at_start", "plant_at_start", "CONTROL_PERIOD_S",
-           "initial_command_sections"]
+           "initial_command_sections", "HANDOVER_S"]
 
-CONTROL_PERIOD_S = 0.01  # seed paper Sec. 3.2: 10 ms
+HANDOVER_S = CONTINUOUS_PHASE_START_S  # seed paper Sec. 2: the closed loop from 1.5 s
+# How far a time may sit off the tick grid and still be on it [s] (rounding of k tick).
+_GRID_TOL_S = 1e-9
 
 
 class RunMode(StrEnum):
@@ -58,7 +75,13 @@ def parse_run_mode(value: object) -> RunMode:
 
 @dataclass(frozen=True)
 class RunConfig:
-    """Seed and time grid of one closed-loop run (seconds)."""
+    """Seed, hand-over and time grid of one closed-loop run (seconds).
+
+    t_start_s: where the simulated window starts (0: the start command; the
+    default 1.5 s is the seed paper's continuous window, started from the
+    sequence replayed in process); it must not be after handover_s, and both
+    sit on the control grid.
+    """
 
     seed: int = -1
     t_start_s: float = CONTINUOUS_PHASE_START_S
@@ -67,6 +90,9 @@ class RunConfig:
     control_period_s: float = CONTROL_PERIOD_S
     # Sections (5,) the start sequence ends at; None: nominal (u = 1).
     start_sections: tuple[float, ...] | None = None
+    handover_s: float = HANDOVER_S
+    # Faults of the plant and the actuators (faults.py); none by default.
+    faults: Faults = field(default_factory=Faults)
 
     def __post_init__(self) -> None:
         if not isinstance(self.seed, (int, np.integer)):
@@ -75,6 +101,10 @@ class RunConfig:
             object.__setattr__(self, "start_sections",
                                tuple(float(v) for v in np.asarray(self.start_sections).ravel()))
             base_sequence(self.start_sections)  # raises on a bad vector
+        for name in ("t_start_s", "t_end_s", "tick_s", "control_period_s", "handover_s"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float, np.floating)) or not np.isfinite(value):
+                raise ModelError(f"{name} must be a finite number of seconds, got {value!r}")
         if not 0.0 <= self.t_start_s < self.t_end_s:
             raise ModelError(f"need 0 <= t_start < t_end, got {self.t_start_s}, {self.t_end_s}")
         if not 0.0 < self.tick_s <= self.control_period_s:
@@ -83,26 +113,86 @@ class RunConfig:
         if abs(ratio - round(ratio)) > 1e-9:
             raise ModelError(f"control period {self.control_period_s} s is not a whole number "
                              f"of ticks of {self.tick_s} s")
+        for name in ("t_start_s", "handover_s"):
+            if not self._on_control_grid(getattr(self, name)):
+                raise ModelError(f"{name} = {getattr(self, name)} s is not on the control grid "
+                                 f"(a whole number of {self.control_period_s} s periods)")
+        self._check_handover()
+        self._check_faults()
+
+    def _check_faults(self) -> None:
+        """The faults are a Faults set whose times sit on the tick grid before t_end, and
+        a late GG ignition still lights the GG before the hand-over."""
+        if not isinstance(self.faults, Faults):
+            raise ModelError(f"faults must be a Faults set (Faults.from_mapping), got "
+                             f"{type(self.faults).__name__}")
+        for i, t_s in self.faults.start_times():
+            k = round(t_s / self.tick_s)
+            if abs(k * self.tick_s - t_s) > _GRID_TOL_S:
+                raise ModelError(f"faults[{i}].t_s: {t_s} s is not on the plant tick grid "
+                                 f"(a whole number of {self.tick_s} s ticks)")
+            if not t_s < self.t_end_s:
+                raise ModelError(f"faults[{i}].t_s: {t_s} s is not before the run's end "
+                                 f"t_end = {self.t_end_s} s")
+        extra = self.faults.gg_extra_delay_s
+        if extra:
+            i = next(i for i, f in enumerate(self.faults) if isinstance(f, GGIgnitionDelay))
+            t_gg = base_sequence(self.start_sections).gg_ignition_s
+            lit = t_gg + dispersion_for(int(self.seed)).event_delays_s()[1] + extra
+            if not lit < self.handover_s:
+                raise ModelError(f"faults[{i}].extra_delay_s: the GG would light at "
+                                 f"{lit:.3f} s, not before the hand-over at "
+                                 f"{self.handover_s} s")
+
+    def _on_control_grid(self, t: float) -> bool:
+        k = round(t / self.control_period_s)
+        return abs(k * self.control_period_s - t) <= _GRID_TOL_S
+
+    def _check_handover(self) -> None:
+        last_name, last_t = max(zip(("starter", "GG igniter", "chamber igniter"),
+                                    base_sequence(self.start_sections).event_times(),
+                                    strict=True), key=lambda e: e[1])
+        h = self.handover_s
+        if not h > last_t:
+            raise ModelError(f"handover_s = {h} s is not after the start sequence's last "
+                             f"command ({last_name} at {last_t} s): the closed loop takes over "
+                             "once the engine is lit")
+        if not h < self.t_end_s:
+            raise ModelError(f"handover_s = {h} s must be before the run's end t_end = "
+                             f"{self.t_end_s} s")
+        if self.t_start_s > h:
+            raise ModelError(f"t_start = {self.t_start_s} s is after handover_s = {h} s: a "
+                             "run starts in the start sequence or at the hand-over")
 
     @property
     def ticks_per_control(self) -> int:
         return int(round(self.control_period_s / self.tick_s))
 
     @property
+    def first_tick(self) -> int:
+        """The grid index of t_start (t_start = first_tick tick)."""
+        return int(round(self.t_start_s / self.tick_s))
+
+    @property
     def n_ticks(self) -> int:
-        """Ticks of the continuous phase (t_start to t_end)."""
-        return int(round((self.t_end_s - self.t_start_s) / self.tick_s))
+        """Ticks of the window (t_start to t_end)."""
+        return int(round(self.t_end_s / self.tick_s)) - self.first_tick
 
     def tick_index(self, t: float) -> int:
-        """Index k of the tick at time t = t_start + k tick (nearest)."""
-        return int(round((t - self.t_start_s) / self.tick_s))
+        """Index k (from t_start) of the tick at time t (nearest)."""
+        return int(round(t / self.tick_s)) - self.first_tick
 
     def tick_time(self, k: int) -> float:
-        """Simulation time of tick k of the continuous phase [s]."""
-        return self.t_start_s + k * self.tick_s
+        """Simulation time of tick k of the window [s]: (first_tick + k) tick."""
+        return (self.first_tick + k) * self.tick_s
 
     def is_control_tick(self, k: int) -> bool:
-        return k % self.ticks_per_control == 0
+        return (self.first_tick + k) % self.ticks_per_control == 0
+
+    def in_sequence(self, t: float) -> bool:
+        """Whether the start sequence still commands at control instant t (before the
+        hand-over)."""
+        return t < self.handover_s - _GRID_TOL_S
 
 
 def dispersion_for(seed: int) -> Dispersion:
@@ -121,40 +211,55 @@ def sequence_for(seed: int, start_sections=None) -> StartSequence:
     return dispersion_for(seed).apply_to_sequence(base_sequence(start_sections))
 
 
-def _open_loop_ticks(t_start: float, tick: float) -> int:
-    return int(round(t_start / tick))
+def _last_instant_before(config: RunConfig) -> float | None:
+    """The last control instant before t_start (None for t_start = 0)."""
+    if config.first_tick == 0:
+        return None
+    per = config.ticks_per_control
+    return ((config.first_tick - 1) // per) * per * config.tick_s
 
 
 def servo_at_start(config: RunConfig) -> tuple[ValveServo, np.ndarray]:
-    """The valve servos after the open-loop sequence up to t_start, and the last command.
+    """The valve servos at t_start, after the sequence's commands before it, and the
+    angle command in force (the sequence's first for t_start = 0).
 
     Replays exactly the servo part of `run_open_loop` (the servo does not depend
     on the plant), so the actuator node starts where the plant's own run left it.
     """
-    seq = sequence_for(config.seed, config.start_sections)
-    servo = ValveServo()
-    t = 0.0
-    cmd = seq.angle_command(t)
-    for _ in range(_open_loop_ticks(config.t_start_s, config.tick_s)):
-        cmd = seq.angle_command(t)
-        servo.step(cmd, config.tick_s)
-        t += config.tick_s
+    seq = base_sequence(config.start_sections)
+    servo = _servo_for(config)
+    per, dt = config.ticks_per_control, config.tick_s
+    cmd = angles_from_sections(seq.section_command(0.0), clamp=True)
+    for k in range(config.first_tick):
+        if k % per == 0:
+            cmd = angles_from_sections(seq.section_command(k * dt), clamp=True)
+        servo.step(cmd, dt)
     return servo, cmd
 
 
 def initial_command_sections(config: RunConfig) -> np.ndarray:
-    """The open-loop command in force just before t_start, as sections: the u_prev
-    of a controller's first step (every process computes it the same way)."""
-    return sections_from_angles(servo_at_start(config)[1])
+    """The sequence's section command in force just before t_start: the u_prev of the
+    controller's first step (every process computes it the same way; at t_start = 0
+    the sequence's first command)."""
+    seq = base_sequence(config.start_sections)
+    t = _last_instant_before(config)
+    return seq.section_command(0.0 if t is None else t)
+
+
+def _servo_for(config: RunConfig) -> ValveServo:
+    """Fresh valve servos of the run: its engine's opening delays and its faults."""
+    return ValveServo(opening_delay_s=dispersion_for(config.seed).valve_delay_s,
+                      faults=config.faults)
 
 
 def plant_at_start(config: RunConfig) -> tuple[Plant, ValveServo]:
-    """Plant and servos at t_start, after the open-loop sequence of the run's seed."""
+    """Plant and servos at t_start, after the run's start sequence up to it (the
+    sequence's commands at every control instant, as the graph carries them)."""
     plant = build_plant(dispersion=dispersion_for(config.seed),
-                        sequence=base_sequence(config.start_sections))
-    servo = ValveServo()
-    n = _open_loop_ticks(config.t_start_s, config.tick_s)
-    if n > 0:
-        run_open_loop(plant, n * config.tick_s, servo=servo, dt=config.tick_s)
-    plant.t = config.t_start_s  # the continuous phase runs on the exact grid tick_time(k)
+                        sequence=base_sequence(config.start_sections), faults=config.faults)
+    servo = _servo_for(config)
+    if config.first_tick > 0:
+        run_open_loop(plant, config.t_start_s, servo=servo, dt=config.tick_s,
+                      control_period_s=config.control_period_s)
+    plant.t = config.tick_time(0)  # the window runs on the grid tick_time(k)
     return plant, servo

@@ -1,18 +1,25 @@
-"""The open-loop start sequence (t = 0 to 1.5 s) and its seeded dispersions.
+"""The start sequence (t = 0 to the hand-over) and its seeded dispersions.
 
 The real Vulcain 1 valve schedule, starter burn profile and igniter timing
 are not public (engine-data.md), so this is a designed, plausible sequence,
 kept here as data: a hydrogen lead through the chamber, the solid-propellant
 starter spinning the turbopumps, GG then chamber ignition, and the valves
 ramped towards their final angles: the nominal ones by default, or those of
-the operating point's open-loop command (`StartSequence.towards`). At 1.5 s
-the continuous phase begins; the open-loop command then carries on to the
-final angles.
+the operating point's open-loop command (`StartSequence.towards`).
 
-A `Dispersion` perturbs sequence timing, starter flow and burn time, and
-chosen plant parameters; it is drawn from a seed, so the same seed always
-gives the same perturbed sequence and plant (the "random initial conditions"
-of the seed paper's continuous phase).
+The sequence is a program of commands: valve sections against time
+(`section_command`) and three discrete commands, fire the starter, the GG
+igniter, the chamber igniter (`event_levels`). The controller side's
+sequencer (lpre_controller.sequencer) sends them through the graph at every
+control step until the hand-over; the plant and the actuator apply what they
+receive. What a seed disperses splits the same way: the hardware's part
+(valve opening delays, in the servos; ignition delays and the starter's flow
+and burn time, in the plant) stays with the hardware, the program is the
+same for every engine.
+
+A `Dispersion` is drawn from a seed, so the same seed always gives the same
+perturbed hardware (the "random initial conditions" of the seed paper's
+continuous phase).
 """
 
 from __future__ import annotations
@@ -23,11 +30,13 @@ import numpy as np
 
 from lpre_plant.errors import ModelError
 from lpre_plant.model.scaling import VALVES
-from lpre_plant.model.valves import angles_from_sections, nominal_angles
+from lpre_plant.model.valves import angles_from_sections, nominal_angles, sections_from_angles
 
 __all__ = [
     "StartSequence",
     "Dispersion",
+    "EVENT_NAMES",
+    "NEVER_S",
     "nominal_sequence",
     "draw_dispersion",
     "CONTINUOUS_PHASE_START_S",
@@ -36,6 +45,13 @@ __all__ = [
 
 CONTINUOUS_PHASE_START_S = 1.5  # seed paper Sec. 2: continuous control from 1.5 s
 CONTINUOUS_PHASE_END_S = 3.0  # seed paper Sec. 4: simulations to 3 s
+#: The sequence's discrete commands, in the order of /lpre/sequence_events.
+EVENT_NAMES = ("starter", "gg_igniter", "cc_igniter")
+#: The ignition time of an event not yet commanded: far beyond any run [s].
+NEVER_S = 1.0e6
+# A command time on the 10 ms grid is compared with a grid time k * tick: half a
+# nanosecond absorbs the rounding of k * tick without moving any event.
+_EVENT_TOL_S = 1e-9
 
 # Valve command schedule: (time [s], fraction of the final angle) breakpoints,
 # linear in between, held after the last one. Design rationale:
@@ -112,6 +128,18 @@ class StartSequence:
             raise ModelError(f"start sections must be finite and > 0, got {u}")
         return replace(self, final_angles=tuple(float(a) for a in angles_from_sections(u)))
 
+    def event_times(self) -> tuple[float, float, float]:
+        """When the program fires the starter, the GG igniter and the chamber igniter [s]."""
+        return (self.starter_ignition_s, self.gg_ignition_s, self.cc_ignition_s)
+
+    def event_levels(self, t: float) -> np.ndarray:
+        """The discrete commands at time t (EVENT_NAMES order): 1.0 once given, else 0.0."""
+        return np.array([1.0 if t >= te - _EVENT_TOL_S else 0.0 for te in self.event_times()])
+
+    def section_command(self, t: float) -> np.ndarray:
+        """The program's valve section command at time t (non-dimensional, u = 1 nominal)."""
+        return sections_from_angles(self.angle_command(t))
+
     def final(self) -> np.ndarray:
         """The angles the sequence ends at [rad]."""
         return nominal_angles() if self.final_angles is None else np.array(self.final_angles)
@@ -130,7 +158,7 @@ class Dispersion:
     """Relative perturbations of one run (0 = nominal); drawn by `draw_dispersion`."""
 
     seed: int | None = None
-    valve_delay_s: tuple[float, ...] = (0.0,) * 5  # schedule shift per valve
+    valve_delay_s: tuple[float, ...] = (0.0,) * 5  # opening delay per valve (servo), >= 0
     starter_flow_scale: float = 1.0
     starter_burn_scale: float = 1.0
     ignition_delay_s: float = 0.0
@@ -140,21 +168,26 @@ class Dispersion:
     cstar_efficiency_scale: float = 1.0
 
     def apply_to_sequence(self, seq: StartSequence) -> StartSequence:
-        sched = {
-            v: tuple((t + (d if t > 0.0 else 0.0), f) for t, f in seq.schedule[v])
-            for v, d in zip(VALVES, self.valve_delay_s, strict=True)
-        }
+        """The sequence with this engine's starter (flow and burn time scaled): the
+        hardware part of the sequence the plant simulates. The program (valve
+        schedule, command times) is not touched: the valves' opening delays act in
+        the servos (`ValveServo`) and the ignition delays in the plant when the
+        commands arrive (`event_delays_s`)."""
         return replace(
             seq,
-            schedule=sched,
             starter_peak_kg_s=seq.starter_peak_kg_s * self.starter_flow_scale,
             starter_burn_s=seq.starter_burn_s * self.starter_burn_scale,
-            gg_ignition_s=seq.gg_ignition_s + self.ignition_delay_s,
-            cc_ignition_s=seq.cc_ignition_s + self.ignition_delay_s,
         )
 
+    def event_delays_s(self) -> tuple[float, float, float]:
+        """The hardware delay from each discrete command to its effect [s] (EVENT_NAMES
+        order): the starter lights at its command; both igniters share the ignition
+        delay (the same pyrotechnic family and the same LOX-arrival spread)."""
+        return (0.0, self.ignition_delay_s, self.ignition_delay_s)
 
-# One-sigma dispersions [est]: valve timing 10 ms, starter flow 4 %, starter
+
+# One-sigma dispersions [est]: valve opening delay 10 ms (half-normal: a delay
+# is never negative; the actuator's breakaway and pilot-fill scatter), starter flow 4 %, starter
 # burn time 3 %, ignition 5 ms, pump heads 1.5 %, turbine efficiency 2 %,
 # line losses 3 %, C* efficiency 0.3 % (manufacturing and propellant-condition
 # scatter of the order reported for acceptance-test fleets).
@@ -188,7 +221,7 @@ def draw_dispersion(seed: int) -> Dispersion:
 
     return Dispersion(
         seed=int(seed),
-        valve_delay_s=tuple(float(v) for v in clipped(s["valve_delay_s"], 5)),
+        valve_delay_s=tuple(float(v) for v in np.abs(clipped(s["valve_delay_s"], 5))),
         starter_flow_scale=1.0 + float(clipped(s["starter_flow_scale"])),
         starter_burn_scale=1.0 + float(clipped(s["starter_burn_scale"])),
         ignition_delay_s=float(np.abs(clipped(s["ignition_delay_s"]))),

@@ -163,7 +163,9 @@ def angle(spec: ValveSpec, u) -> np.ndarray:
             f"valve {spec.name}: section {np.ravel(u)} outside 0..{spec.u_max:.4f}"
         )
     a = np.clip(u / spec.u_max, 0.0, 1.0)
-    return _invert_opening(spec, a) * spec.alpha_max_rad
+    # the clip only removes rounding: the hot-gas law's inverse gives -3e-19 at a = 0,
+    # which the valve-travel check of /lpre/valve_angles_cmd (>= 0) would refuse
+    return np.clip(_invert_opening(spec, a), 0.0, 1.0) * spec.alpha_max_rad
 
 
 def sections_from_angles(alpha) -> np.ndarray:
