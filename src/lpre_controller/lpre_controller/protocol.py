@@ -4,7 +4,15 @@ A controller is reset with a reference (x_r 12, u_r 5, DESIGN.md "Vectors")
 and the previous command, then stepped every dt with the measured state:
 
     ctrl.reset(x_r, u_r, u_prev)          # or ctrl.set_reference(reference17)
+    ctrl.hand_over(x, u_prev)             # optional, once: take over from the sequencer
     u, status = ctrl.step(x, t)           # u: 5 non-dimensional sections
+
+`hand_over` is the bumpless transfer from the start sequencer (issue #13):
+called once at the hand-over instant, after `reset` and before the first
+`step`, with the measured state there and the sequencer's last command. The
+controller sets its dynamic states (integrators, filters) so that its first
+command continues u_prev instead of jumping; a caller that never calls it
+gets exactly the behaviour of a plain `reset`.
 
 `ControllerStatus` carries what /lpre/controller_status publishes (solve time,
 status, cost, constraint violation, slack) plus the iteration count and the
@@ -64,6 +72,8 @@ class Controller(Protocol):
     def reset(self, x_r: Any, u_r: Any, u_prev: Any | None = None) -> None: ...
 
     def set_reference(self, reference: Any, u_prev: Any | None = None) -> None: ...
+
+    def hand_over(self, x: Any, u_prev: Any) -> None: ...
 
     def step(self, x: Any, t: float) -> tuple[np.ndarray, ControllerStatus]: ...
 

@@ -67,6 +67,7 @@ class LQRController(BaselineBase):
 
     settings_type = LQRSettings
     name = "lqr"
+    bias_on_hand_over = True
 
     def __init__(self, model: Any, settings: LQRSettings | None = None,
                  limits: Any | None = None) -> None:
@@ -94,6 +95,27 @@ class LQRController(BaselineBase):
     @property
     def integral_state(self) -> np.ndarray:
         return self._z.copy()
+
+    def _on_hand_over(self, x: np.ndarray) -> np.ndarray:
+        """Bumpless transfer: the first command's gap to u_prev, closed by the decaying
+        bias of `BaselineBase.hand_over`; the integral states stay at zero.
+
+        The first step commands u_r + du_s + K_x (dx - dx_s) + K_z z, (dx_s, du_s)
+        the offset-free target of that step (`OffsetFreeEstimator.preview`, zero
+        while its gate is closed). Setting z instead (least squares: K_z is 5 x
+        4, the rate-weighted residual is up to 0.55 of a rate step at 1.5 s)
+        plants a bias in states that barely move: with k_i = 0.05 1/s the
+        integrator modes of the closed loop have time constants of 127 s to
+        4000 s, and p_CC was still 3.0 % (1.5 s start) and 3.2 % (1.2 s) off its
+        reference at 3 s, against 0.001 % and 0.000 % without. The offset-free
+        estimate is not touched either: it is a model-mismatch estimate, gated
+        until the errors are small, not a memory of the command.
+        """
+        shift = TargetShift.zero() if self._estimator is None else \
+            self._estimator.preview(x)
+        u_first = self.u_r + shift.du_s + self.gain @ np.concatenate(
+            [x - self.x_r - shift.dx_s, self._z])
+        return u_first - self._u_prev
 
     def _command(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
         if self._estimator is None:

@@ -68,6 +68,7 @@ class PIDController(BaselineBase):
 
     settings_type = PIDSettings
     name = "pid"
+    bias_on_hand_over = True  # the held valve's gap (no integrator there)
 
     def __init__(self, model: Any, settings: PIDSettings | None = None,
                  limits: Any | None = None) -> None:
@@ -99,6 +100,30 @@ class PIDController(BaselineBase):
         self._integ = np.zeros(4)
         self._y_filt = self._c @ self.x_r
         self._d_prev = np.zeros(4)
+
+    def _on_hand_over(self, x: np.ndarray) -> np.ndarray:
+        """Bumpless transfer: integrators such that the first unclipped command is u_prev.
+
+        The derivative filter starts at the measured outputs (no derivative kick
+        at the first step, which sees the same x), and each loop's integrator
+        takes what its output v_i must be for the paired valves to receive
+        u_prev, minus its proportional part at x: through the decoupler, v =
+        D^{-1} (u_prev - u_r) on the paired valves (D is invertible), so those
+        four are matched exactly (the least-squares fit over the five valves).
+        The held valve A_VGC has no integrator: its gap u_r - u_prev is returned
+        and cancelled by the decaying bias of `BaselineBase.hand_over` (outside
+        the loops, so the anti-windup never sees it). The anti-windup acts
+        from the first step as usual.
+        """
+        cols = [j for _, j in PAIRING]
+        self._y_filt = self._c @ x
+        e = -(self._c @ (x - self.x_r))
+        dv = self._u_prev[cols] - self.u_r[cols]
+        v = dv if self._dec is None else np.linalg.solve(self._dec, dv)
+        self._integ = v - self.kp * e
+        gap = np.zeros(N_U)
+        gap[HELD] = self.u_r[HELD] - self._u_prev[HELD]
+        return gap
 
     def _command(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
         st = self.settings

@@ -160,18 +160,30 @@ class OffsetFreeEstimator:
         excursion and the transient itself, not the constant mismatch near
         the reference.
         """
-        lin = self.lin
-        if not self.armed:
-            inside = float(np.max(np.abs(self.c_y @ (x - lin.x_r)))) <= self.gate
-            self._inside = self._inside + 1 if inside else 0
-            self.armed = self._inside >= self.gate_steps
-        if self.armed and self._x_prev is not None and self._u_sent is not None:
-            pred = lin.a_d @ (self._x_prev - lin.x_r) + lin.b_d @ (self._u_sent - lin.u_r)
-            d_k = (x - lin.x_r) - pred
-            self.d = self.d + self.gain * (d_k - self.d)
+        self.armed, self._inside, self.d = self._advanced(x)
         self._x_prev = np.array(x, dtype=float)
         self._u_sent = None
         return self.target() if self.armed else TargetShift.zero()
+
+    def preview(self, x: np.ndarray) -> TargetShift:
+        """The target `update(x)` would return now, changing nothing (a hand-over
+        computes the first step's command before that step)."""
+        armed, _, d = self._advanced(x)
+        return self.target(d) if armed else TargetShift.zero()
+
+    def _advanced(self, x: np.ndarray) -> tuple[bool, int, np.ndarray]:
+        """(armed, steps inside the gate, d) once x is taken in, without storing them."""
+        lin = self.lin
+        armed, inside_n, d = self.armed, self._inside, self.d
+        if not armed:
+            inside = float(np.max(np.abs(self.c_y @ (x - lin.x_r)))) <= self.gate
+            inside_n = inside_n + 1 if inside else 0
+            armed = inside_n >= self.gate_steps
+        if armed and self._x_prev is not None and self._u_sent is not None:
+            pred = lin.a_d @ (self._x_prev - lin.x_r) + lin.b_d @ (self._u_sent - lin.u_r)
+            d_k = (x - lin.x_r) - pred
+            d = d + self.gain * (d_k - d)
+        return armed, inside_n, d
 
     def record_command(self, u: np.ndarray) -> None:
         """The command actually sent this step (after clipping): the next update's du."""

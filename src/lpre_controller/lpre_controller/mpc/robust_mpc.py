@@ -122,6 +122,36 @@ class MPCController:
         self.reset(x_r, u_r, self._u_prev if u_prev is None else u_prev,
                    keep_disturbance=True)
 
+    def hand_over(self, x: Any, u_prev: Any) -> None:
+        """Take over from the start sequencer at the measured state x with u_prev in force.
+
+        Called once, after `reset` and before the first `step`. Only the command in
+        force is taken (clipped to the section bounds): the first move is limited
+        to u_prev +- rate dt by the QP itself, so it continues the sequence's last
+        command within one rate-limited step. The integral state and the
+        offset-free estimate are left as `reset` made them, on evidence
+        (in-process runs from 1.5 s and 1.2 s, first 0.3 s):
+        * the first move is nearly insensitive to z_0 (nominal point: singular
+          values of the unconstrained map z_0 -> du_1 from 1.5e-4 down to
+          1.1e-6), so the z_0 that would hold u_prev is 4e3 to 7e4 in size; with
+          it the constrained first move still hits the rate limit and p_CC is
+          5.8 % (1.5 s) and 6.0 % (1.2 s) off its reference at 3 s, against
+          0.004 % and 0.005 % with z_0 = 0; a Gauss-Newton fit on the solver's
+          first move diverged (z_0 ~ 1e10, a non-finite plant);
+        * d initialised so that (x, u_prev) is a steady state of the disturbed
+          model, d = (I - A_d) dx - B_d du_prev, leaves the first move as it is
+          (the gate is still closed) and changes the integrated tracking error
+          of the first 0.3 s by -21 % / +65 % (nominal, 1.5 s / 1.2 s), +7 % /
+          0 % (p_CC 0.7), -16 % / +42 % (1.2); from 1.2 s p_CC settles within
+          1 % later at all three points (1.98 s, 2.42 s, 1.87 s against 1.65 s,
+          1.98 s, 1.49 s): the state there is far from steady.
+        Without this call nothing changes (a plain `reset`).
+        """
+        self._require_problem()
+        check_vector("x", x, N_X)
+        self._u_prev = np.clip(check_vector("u_prev", u_prev, N_U), self.inputs.u_min,
+                               self.inputs.u_max)
+
     @property
     def integral_state(self) -> np.ndarray:
         return self._z.copy()
