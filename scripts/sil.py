@@ -7,7 +7,10 @@ Called by scripts/run_sil.sh (which sets up the venv); usable on its own:
 
 Every process runs on one ROS_DOMAIN_ID (the environment's, else a free one
 reserved for the run) with localhost-only discovery. The plant waits until
-the graph is ready, runs the continuous phase 1.5 s to 3 s; then every other
+the graph is ready, runs the whole start-up from the start command (t = 0:
+the start sequencer on the controller side, the hand-over at --handover,
+default 1.5 s, the closed loop to 3 s; --from 1.5 runs the continuous window
+alone, from the sequence replayed in process); then every other
 process is stopped by its PID (SIGINT, then SIGTERM, then SIGKILL), the
 recorder finalises DIR/run.mcap and scripts/report.py writes DIR/kpis.json
 and the plots. Logs of every node go to DIR/logs/. DIR must be new or empty
@@ -34,9 +37,11 @@ from lpre_plant.cli.arg_types import (
     ArgumentParser,
     float_above,
     int64,
+    nonnegative_float,
     output_folder,
     positive_float,
 )
+from lpre_plant.model.run_config import HANDOVER_S
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -63,6 +68,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     help="wall-time limit of the run [s]")
     ap.add_argument("--t-end", type=float_above(RUN_START_S, " s"), default=None,
                     help="end of the run [s] (default 3; 8.6 with --throttle)")
+    ap.add_argument("--from", dest="t_start", type=nonnegative_float, default=0.0,
+                    metavar="T", help="start the run at T s, on the 10 ms grid, at most the "
+                    "hand-over (default 0: the whole start-up; 1.5: the continuous window)")
+    ap.add_argument("--handover", type=positive_float, default=HANDOVER_S, metavar="S",
+                    help="the start sequencer hands over to the controller at S s "
+                         f"(default {HANDOVER_S}; after the last ignition, on the 10 ms grid)")
     ap.add_argument("--throttle", action="store_true",
                     help="after the start-up, play the default throttle profile on "
                          "/lpre/setpoint (lpre_controller.throttle_node)")
@@ -78,7 +89,8 @@ def main(argv: list[str] | None = None) -> int:
                  out=args.out, seed=args.seed, start=args.start, realtime=args.realtime,
                  record=not args.no_record, report=not args.no_report,
                  timeout_s=args.timeout, t_end_s=args.t_end, throttle=args.throttle,
-                 overwrite=args.overwrite, allow_foreign=args.allow_foreign_publishers)
+                 overwrite=args.overwrite, allow_foreign=args.allow_foreign_publishers,
+                 t_start_s=args.t_start, handover_s=args.handover)
     return run_sil(run, ROOT)
 
 

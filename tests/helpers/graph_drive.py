@@ -4,8 +4,10 @@ python tests/helpers/graph_drive.py actuator OUT.json  - plays the plant (ticks)
     conversion (a step angle command at t_start), records /lpre/valve_angles
 python tests/helpers/graph_drive.py conversion OUT.json - sends section commands,
     records the angle commands
-python tests/helpers/graph_drive.py plant OUT.json OPEN - plays the actuator: holds the
-    start angles, or opens VGH by OPEN rad at once; records /lpre/outputs
+python tests/helpers/graph_drive.py plant OUT.json OPEN - plays the actuator and the
+    controller's sequence commands (every one given): holds the start angles, or opens VGH
+    by OPEN rad at once; records /lpre/outputs
+Each drives a node started with t_start_s 1.5 (CFG, the continuous window).
 """
 
 from __future__ import annotations
@@ -75,6 +77,7 @@ def drive_plant(node, out: list, open_rad: float) -> None:
     VectorInput(node, itf.TOPIC_OUTPUTS, lambda t, v: out.append([t, *v.tolist()]))
     state = VectorInput(node, itf.TOPIC_STATE)
     pub = vector_publisher(node, itf.TOPIC_ANGLES)
+    pub_events = vector_publisher(node, itf.TOPIC_SEQUENCE_EVENTS)
     servo, _ = servo_at_start(CFG)
     alpha = servo.alpha + np.array([0.0, 0.0, open_rad, 0.0, 0.0])
     done = {"k": -1}
@@ -85,6 +88,8 @@ def drive_plant(node, out: list, open_rad: float) -> None:
         if state.t is not None:
             k = CFG.tick_index(state.t)
             if k > done["k"]:
+                if CFG.is_control_tick(k):
+                    publish_vector(pub_events, state.t, np.ones(3), itf.TOPIC_SEQUENCE_EVENTS)
                 publish_vector(pub, state.t, alpha, itf.TOPIC_ANGLES)
                 done["k"] = k
 

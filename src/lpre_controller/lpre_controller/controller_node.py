@@ -1,9 +1,17 @@
-"""Controller node: MPC, PID, LQR or open loop (parameter `controller`) at 10 ms.
+"""Controller node: the start sequencer, then MPC, PID, LQR or open loop at 10 ms.
 
 Subscribes /lpre/reference (latched) and, once it holds a reference,
-/lpre/state; publishes /lpre/valve_sections_cmd and /lpre/controller_status
-stamped with the state's time (the status's last element, reference_t, is the stamp
-of the reference the step used).
+/lpre/state; publishes /lpre/sequence_events, /lpre/valve_sections_cmd and
+/lpre/controller_status stamped with the state's time (the status's trailing
+reference_t is the stamp of the reference the step used, and phase says who
+commanded: the start sequencer or the closed loop).
+
+From t = 0 until the run's `handover_s` (parameter, default 1.5 s) the start
+sequencer (`lpre_controller.sequencer`) commands the valve sections and the
+discrete commands (starter, GG and chamber igniters). At the hand-over the
+closed-loop controller (parameter `controller`) is reset on the reference
+with the sequencer's last command and handed over (`bench.closed_loop.hand_over`),
+then steps on every control tick; the discrete commands keep being sent.
 
 * lockstep (default): it answers every /lpre/state stamped at a control tick.
 * realtime: it samples the state stream on simulation time: at each 10 ms
@@ -33,8 +41,10 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
+from lpre_controller.bench.closed_loop import hand_over, sequence_status
 from lpre_controller.errors import ControllerError
 from lpre_controller.registry import ControllerKind, build_controller, load_tuning, settings_class
+from lpre_controller.sequencer import StartSequencer
 from lpre_plant.errors import ParameterError
 from lpre_plant.graph import contract as itf
 from lpre_plant.graph.admission import NonDecreasing, TickSequence
@@ -95,11 +105,14 @@ class ControllerNode(Node):
                                  f"control_period_s = {self.config.control_period_s}")
         self.controller = build_controller(self.kind, values)
         self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.sequencer = StartSequencer(self.config)
         self.u_prev = initial_command_sections(self.config)
+        self.pub_events = vector_publisher(self, itf.TOPIC_SEQUENCE_EVENTS)
         self.pub_cmd = vector_publisher(self, itf.TOPIC_SECTIONS_CMD)
         self.pub_status = vector_publisher(self, itf.TOPIC_CONTROLLER_STATUS)
         self.references_refused = 0
         self.reference_t = float("nan")  # the stamp of the reference in force (status)
+        self.reference: tuple[np.ndarray, np.ndarray] | None = None  # (x_r, u_r) in force
         self._pending_reference: tuple[float, Any] | None = None  # newest, for the next step
         self.scaling = engine_scaling(build_engine())
         # references: never going back, at most 1 s after the newest state taken
@@ -155,11 +168,13 @@ class ControllerNode(Node):
             # listen to the plant only once the conversion hears us: the plant
             # starts when it sees this subscription, so the chain is complete
             self.ready = WhenMatched(
-                self, [(self.pub_cmd, 1 + self.extra), (self.pub_status, self.extra)],
+                self, [(self.pub_cmd, 1 + self.extra), (self.pub_status, self.extra),
+                       (self.pub_events, 1 + self.extra)],
                 self.on_conversion_listening)
 
     def _apply_reference(self, t: float, ref) -> None:
         self.controller.set_reference(ref, self.u_prev)
+        self.reference = (np.asarray(ref[:12], dtype=float), np.asarray(ref[12:], dtype=float))
         self.reference_t = t
         self.get_logger().info(f"reference received (t = {t:.3f} s): p_CC_r {ref[2]:.4f}; "
                                "re-linearised")
@@ -203,11 +218,12 @@ class ControllerNode(Node):
             self._apply_reference(*self._pending_reference)
             self._pending_reference = None
         miss = 0
-        try:
-            u, st = self.controller.step(x, t)
-        except ControllerError as err:
-            self.get_logger().error(f"t = {t:.3f} s: controller failed ({err}); holding")
-            u, st = self.u_prev, None
+        publish_vector(self.pub_events, t, self.sequencer.events(t), itf.TOPIC_SEQUENCE_EVENTS)
+        in_sequence = self.sequencer.commands(t)
+        if in_sequence:
+            u, st = self.sequencer.sections(t), sequence_status(t)
+        else:
+            u, st = self._closed_loop_step(t, x)
         if st is None:
             status_vals = (0.0, float(itf.ControllerStatusCode.FAILED), np.nan, np.nan, 0.0, 0.0)
         else:
@@ -223,9 +239,24 @@ class ControllerNode(Node):
         self.u_prev = np.asarray(u, dtype=float)
         self.steps += 1
         publish_vector(self.pub_cmd, t, self.u_prev, itf.TOPIC_SECTIONS_CMD)
+        phase = itf.ControllerPhase.SEQUENCE if in_sequence else itf.ControllerPhase.CLOSED_LOOP
         vals = np.nan_to_num(np.array([*status_vals, float(self.deadline_misses),
-                                       self.reference_t]), nan=-1.0)
+                                       self.reference_t, float(phase)]), nan=-1.0)
         publish_vector(self.pub_status, t, vals, itf.TOPIC_CONTROLLER_STATUS)
+
+    def _closed_loop_step(self, t: float, x):
+        """The controller's step at t; at the hand-over it first takes over from the
+        sequencer's last command. A controller error holds the last command (None)."""
+        if self.sequencer.is_handover(t):
+            assert self.reference is not None  # the state is listened to only after one
+            hand_over(self.controller, *self.reference, self.u_prev, x)
+            self.get_logger().info(f"t = {t:.3f} s: hand-over from the start sequence to "
+                                   f"the {self.kind} controller")
+        try:
+            return self.controller.step(x, t)
+        except ControllerError as err:
+            self.get_logger().error(f"t = {t:.3f} s: controller failed ({err}); holding")
+            return self.u_prev, None
 
 
 def _serve(node: ControllerNode) -> None:

@@ -1,14 +1,18 @@
 """Plant node: the engine simulator and the owner of simulation time.
 
-At start it runs the open-loop sequence of its seed up to t_start (in
-process), waits until the graph is ready, then ticks the continuous phase:
-each tick it publishes /clock, /lpre/state and /lpre/outputs stamped t_k and
-advances to t_k+1 with the valve angles stamped t_k.
+It starts at t_start (the start command, t = 0, by default; a later t_start
+begins where the start sequence has brought the engine by then, replayed in
+process), waits until the graph is ready, then ticks: each tick it publishes
+/clock, /lpre/state and /lpre/outputs stamped t_k and advances to t_k+1 with
+the valve angles stamped t_k; at each control instant it first takes the
+start sequence's discrete commands stamped t_k (/lpre/sequence_events: the
+starter and the igniters light when their command comes, plus the engine's
+own delays).
 
-* lockstep (default): it waits for those angles; a tick that does not get them
-  within input_timeout_s is an error naming the actuator and the tick.
+* lockstep (default): it waits for those angles and commands; a tick that does
+  not get them within input_timeout_s is an error naming the node and the tick.
 * realtime: paced by the wall clock at realtime_factor; it uses the latest
-  angles it has.
+  angles and commands it has.
 
 Run: python -m lpre_plant.plant_node [--ros-args -p seed:=3 ...]
 """
@@ -67,24 +71,37 @@ class PlantNode(Node):
         self.pub_state = vector_publisher(self, itf.TOPIC_STATE)
         self.pub_outputs = vector_publisher(self, itf.TOPIC_OUTPUTS)
         self.angles: dict[int, object] = {}
+        self.events: dict[int, object] = {}
         self.latest_angles = servo.alpha.copy()  # realtime: held until the actuator speaks
         # lockstep: the angles of tick 0, 1, 2, ... each once; realtime: any in the span
         self.angles_in = VectorInput(self, itf.TOPIC_ANGLES, self.on_angles, rule=TickSequence(
             self.config.t_start_s, self.config.tick_s, self.config.t_end_s,
             lockstep=self.mode == RunMode.LOCKSTEP))
+        # the sequence's discrete commands: one per control instant (lockstep), any (realtime)
+        self.events_in = VectorInput(self, itf.TOPIC_SEQUENCE_EVENTS, self.on_events,
+                                     rule=TickSequence(self.config.t_start_s,
+                                                       self.config.control_period_s,
+                                                       self.config.t_end_s,
+                                                       lockstep=self.mode == RunMode.LOCKSTEP))
         self.executor_ = SingleThreadedExecutor()
         self.executor_.add_node(self)
-        self.pump = InputPump(self, self.executor_, {itf.TOPIC_ANGLES})
+        self.pump = InputPump(self, self.executor_, {itf.TOPIC_ANGLES, itf.TOPIC_SEQUENCE_EVENTS})
 
     def on_angles(self, t: float, alpha) -> None:
         self.angles[self.config.tick_index(t)] = alpha
         self.latest_angles = alpha
 
-    def _wait_for_angles(self, k: int, timeout_s: float) -> bool:
-        """Lockstep: until the angles stamped for tick k are in (served by the pump:
-        the actuator sends a whole control period of them at once)."""
+    def on_events(self, t: float, levels) -> None:
+        if self.mode == RunMode.REALTIME:
+            self.plant.apply_events(t, levels)  # at once: the plant runs on, paced
+        else:
+            self.events[self.config.tick_index(t)] = levels
+
+    def _wait_for(self, inbox: dict, k: int, timeout_s: float) -> bool:
+        """Lockstep: until the input stamped for tick k is in `inbox` (served by the pump:
+        the actuator sends a whole control period of angles at once)."""
         deadline = time.monotonic() + timeout_s
-        while k not in self.angles:
+        while k not in inbox:
             if time.monotonic() > deadline:
                 return False
             self.pump.spin_once(0.005)
@@ -105,7 +122,8 @@ class PlantNode(Node):
             lambda: self.pub_state.get_subscription_count() >= self.state_subscribers
             and self.pub_clock.get_subscription_count() >= self.extra
             and self.pub_outputs.get_subscription_count() >= self.extra
-            and self.count_publishers(itf.TOPIC_ANGLES) >= 1, self.ready_timeout_s)
+            and self.count_publishers(itf.TOPIC_ANGLES) >= 1
+            and self.count_publishers(itf.TOPIC_SEQUENCE_EVENTS) >= 1, self.ready_timeout_s)
         if ok:
             self._spin_until(lambda: False, 1.0)  # let discovery settle both ways
         return ok
@@ -139,7 +157,14 @@ class PlantNode(Node):
             if k == cfg.n_ticks:
                 break
             if self.mode == RunMode.LOCKSTEP:
-                if not self._wait_for_angles(k, self.input_timeout_s):
+                if cfg.is_control_tick(k):
+                    if not self._wait_for(self.events, k, self.input_timeout_s):
+                        log.error(f"no {itf.TOPIC_SEQUENCE_EVENTS} from the controller for "
+                                  f"tick {k} (t = {t:.3f} s) within {self.input_timeout_s} s; "
+                                  "stopping")
+                        return 4
+                    self.plant.apply_events(t, self.events.pop(k))
+                if not self._wait_for(self.angles, k, self.input_timeout_s):
                     log.error(f"no {itf.TOPIC_ANGLES} from the actuator for tick {k} "
                               f"(t = {t:.3f} s) within {self.input_timeout_s} s; stopping")
                     return 4
@@ -157,7 +182,8 @@ class PlantNode(Node):
         wall = time.monotonic() - wall0
         log.info(f"done: {cfg.t_end_s - cfg.t_start_s:.3f} s simulated in {wall:.3f} s wall "
                  f"(real-time factor {(cfg.t_end_s - cfg.t_start_s) / wall:.2f}); "
-                 f"{self.angles_in.rejected} angle message(s) dropped")
+                 f"{self.angles_in.rejected} angle message(s) and "
+                 f"{self.events_in.rejected} sequence command message(s) dropped")
         log.info(f"time split: plant integration {self.t_step:.3f} s, publishing "
                  f"{self.t_publish:.3f} s, waiting for the rest of the graph {self.t_wait:.3f} s")
         self._spin_until(lambda: False, 0.2)  # let the last messages go out

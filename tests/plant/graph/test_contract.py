@@ -30,6 +30,9 @@ def test_vector_names_follow_design_order():
         "solve_time_ms", "status", "cost", "max_violation",
     )  # fmt: skip
     assert {"slack", "iterations", "deadline_miss"} <= set(itf.CONTROLLER_STATUS_NAMES)
+    # the trailing fields, in order: the reference in force, then who commanded
+    assert itf.CONTROLLER_STATUS_NAMES[-2:] == ("reference_t", "phase")
+    assert itf.SEQUENCE_EVENT_NAMES == ("starter", "gg_igniter", "cc_igniter")
     assert {
         "p_CC_bar", "p_GG_bar", "MR_CC", "MR_GG", "MR_PI", "omega_H_rpm", "omega_O_rpm",
         "thrust_kN", "mdot_total_kg_s",
@@ -45,7 +48,8 @@ def test_vector_names_follow_design_order():
         pytest.param(itf.SETPOINT_NAMES, 4, id="setpoint"),
         pytest.param(itf.REFERENCE_NAMES, 17, id="reference"),
         pytest.param(itf.OUTPUT_NAMES, len(itf.OUTPUT_NAMES), id="outputs"),
-        pytest.param(itf.CONTROLLER_STATUS_NAMES, 8, id="controller-status"),
+        pytest.param(itf.CONTROLLER_STATUS_NAMES, 9, id="controller-status"),
+        pytest.param(itf.SEQUENCE_EVENT_NAMES, 3, id="sequence-events"),
     ],
 )
 def test_vector_sizes_and_unique_names(names, size):
@@ -59,6 +63,8 @@ def test_registry_covers_every_vector_topic_with_its_qos():
         "/lpre/setpoint": itf.SETPOINT_NAMES,
         "/lpre/reference": itf.REFERENCE_NAMES,
         "/lpre/state": itf.STATE_NAMES,
+        "/lpre/state_true": itf.STATE_NAMES,
+        "/lpre/sequence_events": itf.SEQUENCE_EVENT_NAMES,
         "/lpre/outputs": itf.OUTPUT_NAMES,
         "/lpre/valve_sections_cmd": itf.SECTION_NAMES,
         "/lpre/valve_angles_cmd": itf.ANGLE_NAMES,
@@ -70,7 +76,7 @@ def test_registry_covers_every_vector_topic_with_its_qos():
         assert entry.topic == topic
         latched = topic == itf.TOPIC_REFERENCE
         assert entry.qos.transient_local is latched
-        assert entry.qos.depth == (1 if latched else 2000)
+        assert entry.qos.depth == (1 if latched else 3100)
     assert itf.qos_for("/clock") == itf.CLOCK_QOS
     with pytest.raises(KeyError, match=r"unknown topic '/lpre/nope'; known topics: /clock, "):
         itf.qos_for("/lpre/nope")
@@ -86,7 +92,7 @@ def test_qos_specs_build_rclpy_profiles():
     assert latched.durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert latched.depth == 1
     assert data.durability == DurabilityPolicy.VOLATILE
-    assert data.depth == 2000
+    assert data.depth == 3100
     for profile in (latched, data):
         assert profile.reliability == ReliabilityPolicy.RELIABLE
         assert profile.history == HistoryPolicy.KEEP_LAST

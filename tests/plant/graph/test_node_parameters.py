@@ -16,6 +16,14 @@ CASES = [
     ("lpre_controller.controller_node", ["-p", "controller:=nope"], "unknown controller"),
     ("lpre_plant.conversion_node", ["-p", "bogus:=1"], "unknown parameter"),
     ("lpre_plant.actuator_node", ["-p", "mode:=bogus"], "mode"),
+    # the hand-over: before the sequence's last command (the chamber igniter, 0.45 s),
+    # after the run's end, off the 10 ms grid, NaN; a window starting after it
+    ("lpre_controller.controller_node", ["-p", "handover_s:=0.3"],
+     "not after the start sequence's last command (chamber igniter at 0.45 s)"),
+    ("lpre_plant.plant_node", ["-p", "handover_s:=3.5"], "must be before the run's end"),
+    ("lpre_plant.actuator_node", ["-p", "handover_s:=1.2345"], "not on the control grid"),
+    ("lpre_plant.plant_node", ["-p", "handover_s:=.nan"], "handover_s must be a finite"),
+    ("lpre_plant.conversion_node", ["-p", "t_start_s:=2.0"], "after handover_s = 1.5 s"),
 ]
 
 

@@ -18,10 +18,15 @@ from rosproc import HELPERS, stop
 
 pytestmark = pytest.mark.ros
 
-T_END = 1.62  # 120 ticks, 13 control steps: enough to cross several control ticks
-# Seed 5's graph starts towards other sections than u = 1 (RunConfig.start_sections):
-# plant, actuator and controller must each take the parameter for the runs to match.
-START = {-1: None, 5: (0.9, 0.95, 0.9, 0.95, 0.9)}
+# The window of each seed's run. Seed -1: the continuous window's first 120 ticks (13
+# control steps), from the sequence replayed in process. Seed 5: the whole start from
+# t = 0 (the starter, both igniters and the valve ramps through the graph), an early
+# hand-over at 0.5 s and 12 closed-loop steps; its sequence ramps towards other sections
+# than u = 1 (RunConfig.start_sections): plant, actuator and controller must each take
+# the parameter for the runs to match.
+RUNS = {-1: dict(t_start_s=1.5, t_end_s=1.62),
+        5: dict(t_start_s=0.0, t_end_s=0.62, handover_s=0.5,
+                start_sections=(0.9, 0.95, 0.9, 0.95, 0.9))}
 
 
 def params(**kw) -> list[str]:
@@ -36,14 +41,15 @@ def start_graph(start, env, tmp: Path, seed: int, controller: str = "mpc"):
     ref = ["1.0"] * 17
     probe = start([HELPERS / "graph_probe.py", probe_out, "--reference", *ref], env)
     probe.wait_for_line(lambda s: "probe ready" in s, 30)
-    run = dict(seed=seed, t_end_s=T_END)
-    if START[seed] is not None:
-        run["start_sections"] = list(START[seed])
+    run = dict(seed=seed, **RUNS[seed])
+    if "start_sections" in run:
+        run["start_sections"] = list(run["start_sections"])
     # the probe listens to every output, so each relay node waits for it too
     # (extra_subscribers, as for the recorder) before it subscribes to its input
     start(["-m", "lpre_controller.controller_node",
            *params(controller=controller, extra_subscribers=1, **run)], env)
-    start(["-m", "lpre_plant.conversion_node", *params(extra_subscribers=1)], env)
+    start(["-m", "lpre_plant.conversion_node", *params(extra_subscribers=1,
+                                                        t_start_s=run["t_start_s"])], env)
     start(["-m", "lpre_plant.actuator_node", *params(extra_subscribers=1, **run)], env)
     # subscribers of /lpre/state: controller, probe
     plant = start(["-m", "lpre_plant.plant_node", *params(ready_state_subscribers=2, **run)], env)
@@ -64,7 +70,7 @@ def in_process_runs():
     out = {}
     for seed in (-1, 5):
         run = run_closed_loop(build_controller("mpc"), np.ones(12), np.ones(5),
-                              RunConfig(seed=seed, t_end_s=T_END, start_sections=START[seed]))
+                              RunConfig(seed=seed, **RUNS[seed]))
         out[seed] = run
     return out
 
@@ -84,6 +90,16 @@ def check_equal(probe_out: Path, run) -> None:
     assert np.max(np.abs(angles[:, 1:] - run.alpha)) < 1e-9
     # one command per 10 ms of simulation time
     assert np.allclose(np.diff(cmd[:, 0]), 0.01, atol=1e-9)
+    # the sequence's discrete commands: one per control step, as the sequencer gives them
+    from lpre_controller.sequencer import StartSequencer
+
+    events = np.array(got["/lpre/sequence_events"])
+    assert np.allclose(events[:, 0], cmd[:, 0], atol=1e-12, rtol=0)
+    seq = StartSequencer(run.config)
+    assert np.array_equal(events[:, 1:], np.array([seq.events(t) for t in events[:, 0]]))
+    # the phase of each step: the sequence before the hand-over, the closed loop after
+    status = np.array(got["/lpre/controller_status"])
+    assert np.array_equal(status[:-1, -1], run.closed.astype(float))
 
 
 @pytest.mark.slow
@@ -109,7 +125,7 @@ def test_two_graphs_on_two_domains_do_not_cross_talk(ros_processes, ros_env_fact
 def test_nodes_drop_malformed_messages_and_keep_running(ros_processes, ros_env, tmp_path):
     """Wrong size, wrong labels and NaN on the conversion's input: logged, counted,
     nothing published for them, and a good message still goes through."""
-    conv = ros_processes(["-m", "lpre_plant.conversion_node"], ros_env)
+    conv = ros_processes(["-m", "lpre_plant.conversion_node", *params(t_start_s=1.5)], ros_env)
     sender = ros_processes([HELPERS / "graph_bad_input.py", tmp_path / "bad.json"], ros_env)
     assert wait_exit(sender, 60) == 0, sender.transcript()
     got = json.loads((tmp_path / "bad.json").read_text())
@@ -132,7 +148,7 @@ def test_actuator_follows_a_step_as_a_rate_limited_second_order_servo(
     from lpre_plant.model.run_config import servo_at_start
     from lpre_plant.model.servo import ServoParameters, ValveServo
 
-    act = ros_processes(["-m", "lpre_plant.actuator_node"], ros_env)
+    act = ros_processes(["-m", "lpre_plant.actuator_node", *params(t_start_s=1.5)], ros_env)
     drive = ros_processes([HELPERS / "graph_drive.py", "actuator", tmp_path / "a.json"], ros_env)
     assert wait_exit(drive, 90) == 0, drive.transcript() + act.transcript()
     got = np.array(json.loads((tmp_path / "a.json").read_text()))
@@ -153,7 +169,7 @@ def test_actuator_follows_a_step_as_a_rate_limited_second_order_servo(
 def test_conversion_round_trip_over_topics(ros_processes, ros_env, tmp_path):
     from lpre_plant.model.valves import sections_from_angles
 
-    ros_processes(["-m", "lpre_plant.conversion_node"], ros_env)
+    ros_processes(["-m", "lpre_plant.conversion_node", *params(t_start_s=1.5)], ros_env)
     drive = ros_processes([HELPERS / "graph_drive.py", "conversion", tmp_path / "c.json"], ros_env)
     assert wait_exit(drive, 60) == 0, drive.transcript()
     rows = json.loads((tmp_path / "c.json").read_text())
@@ -170,7 +186,7 @@ def test_plant_outputs_respond_to_the_valve_angles(ros_processes, ros_env, tmp_p
     for i, open_rad in enumerate((0.0, 0.3)):
         env = ros_env if i == 0 else dict(ros_env)
         plant = ros_processes(["-m", "lpre_plant.plant_node", *params(
-            t_end_s=1.8, ready_state_subscribers=1)], env)
+            t_start_s=1.5, t_end_s=1.8, ready_state_subscribers=1)], env)
         drive = ros_processes([HELPERS / "graph_drive.py", "plant", tmp_path / f"p{i}.json",
                                str(open_rad)], env)
         assert wait_exit(plant, 90) == 0, plant.transcript()
@@ -226,12 +242,12 @@ def test_a_keyed_graph_drops_every_hostile_message_and_runs_the_clean_run(
                for topic in HOSTILE_TOPICS]
     for h in hostile:
         h.wait_for_line(lambda s: "intruder ready" in s, 30)
-    run = dict(seed=-1, t_end_s=T_END)
+    run = dict(seed=-1, **RUNS[-1])
     nodes = {
         "controller": ros_processes(["-m", "lpre_controller.controller_node", *params(
             controller="mpc", extra_subscribers=1, **run)], env),
         "conversion": ros_processes(["-m", "lpre_plant.conversion_node",
-                                     *params(extra_subscribers=1)], env),
+                                     *params(extra_subscribers=1, t_start_s=1.5)], env),
         "actuator": ros_processes(["-m", "lpre_plant.actuator_node",
                                    *params(extra_subscribers=1, **run)], env),
     }

@@ -186,10 +186,11 @@ def holds_from(kpis: Mapping[str, Any], hold_from_s: float = HOLD_FROM_S) -> boo
 
 
 def _solver_stats(run: ClosedLoopRun) -> dict[str, Any]:
-    codes = [s.status for s in run.status]
-    times = np.array([s.solve_time_ms for s in run.status]) if run.status else np.zeros(1)
+    steps = run.closed_loop_status  # the closed loop's: the sequencer solves nothing
+    codes = [s.status for s in steps]
+    times = np.array([s.solve_time_ms for s in steps]) if steps else np.zeros(1)
     paths: dict[str, int] = {}
-    for s in run.status:
+    for s in steps:
         paths[s.solver_path] = paths.get(s.solver_path, 0) + 1
     return {
         "steps": len(codes),

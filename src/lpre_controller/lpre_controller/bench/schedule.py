@@ -387,18 +387,19 @@ def run_scheduled(controller: Any, schedule: ReferenceSchedule, config: Any,
                   keep_integral: bool = False) -> ScheduledRun:
     """`run_closed_loop` with the reference taken from schedule at every control tick.
 
-    At the first tick the schedule starts at the demand in force and the
-    controller is reset there with the open-loop command in force; afterwards
-    the controller is re-linearised whenever the schedule says so.
+    At the first closed-loop tick (the hand-over, or t_start when later) the
+    schedule starts at the demand in force and the controller takes over there
+    from the sequence's command in force; afterwards the controller is
+    re-linearised whenever the schedule says so.
     """
     from lpre_controller.bench.closed_loop import run_closed_loop
 
-    first = schedule.reset(config.tick_time(0))
+    first = schedule.reset(max(config.tick_time(0), config.handover_s))
     refs: list[ScheduledReference] = []
 
     def before_step(k: int, t: float) -> None:
-        ref = schedule.update(t) if k > 0 else first
-        if k > 0 and ref.relinearise:
+        ref = schedule.update(t) if refs else first
+        if len(refs) > 0 and ref.relinearise:
             _relinearise(controller, ref, keep_integral)
         refs.append(ref)
 

@@ -62,10 +62,11 @@ from lpre_controller.bench.graph_processes import (
 from lpre_controller.bench.operating_points import THROTTLE_END_S, Setpoint4, point_setpoint
 from lpre_controller.registry import tuning_file
 from lpre_plant.cli.output_folder import check_run_folder, prepare_run_folder
-from lpre_plant.errors import OutputFolderError
+from lpre_plant.errors import ModelError, OutputFolderError
 from lpre_plant.graph.authentication import RUN_KEY_ENV, new_run_key
 from lpre_plant.graph.contract import TOPIC_REFERENCE
 from lpre_plant.graph.publishers import PublisherWatch
+from lpre_plant.model.run_config import HANDOVER_S, RunConfig
 from lpre_preproc.errors import SetpointError
 
 __all__ = [
@@ -123,6 +124,8 @@ class SilRun:
     throttle: bool = False
     overwrite: bool = False  # a non-empty out holding an old run: clear its files first
     allow_foreign: bool = False  # go on with a foreign publisher on an input topic
+    t_start_s: float = 0.0  # the whole start-up; HANDOVER_S: the continuous window alone
+    handover_s: float = HANDOVER_S  # the start sequencer hands over to the controller
 
     @property
     def mode(self) -> str:
@@ -141,17 +144,23 @@ def start_sections(setpoint: Sequence[float]) -> list[float]:
 
 def run_parameters(run: SilRun) -> dict[str, Any]:
     """The parameters every run node shares: seed, mode, the recorder as an extra
-    subscriber, the start sections and the end of the run (SetpointError when the
-    start sequence's setpoint is refused)."""
+    subscriber, the start sections, the window and the hand-over (SetpointError when
+    the start sequence's setpoint is refused, ModelError naming the parameter for a
+    window or hand-over the run cannot have)."""
     # every output is heard by the recorder too: nodes wait for it before starting
     params: dict[str, Any] = {"seed": run.seed, "mode": run.mode,
-                              "extra_subscribers": 1 if run.record else 0}
-    if run.start == "reference":
-        params["start_sections"] = start_sections(run.setpoint)
+                              "extra_subscribers": 1 if run.record else 0,
+                              "t_start_s": float(run.t_start_s),
+                              "handover_s": float(run.handover_s)}
     if run.t_end_s is not None:
         params["t_end_s"] = run.t_end_s
     elif run.throttle:
         params["t_end_s"] = THROTTLE_END_S
+    # the nodes would refuse the same: say it once, before any of them starts
+    RunConfig(seed=run.seed, t_start_s=params["t_start_s"],
+              t_end_s=params.get("t_end_s", RunConfig().t_end_s), handover_s=run.handover_s)
+    if run.start == "reference":
+        params["start_sections"] = start_sections(run.setpoint)
     return params
 
 
@@ -386,6 +395,9 @@ def run_sil(run: SilRun, root: Path) -> int:
                 return EXIT_REFUSED
             except SetpointError as err:
                 _say(f"setpoint {run.setpoint} refused: {err}", error=True)
+                return EXIT_REFUSED
+            except ModelError as err:
+                _say(f"run refused: {err}", error=True)
                 return EXIT_REFUSED
             signals.check()
             try:

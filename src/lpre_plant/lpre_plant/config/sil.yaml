@@ -4,7 +4,8 @@
 /**:
   ros__parameters:
     seed: -1                  # dispersion seed; negative: nominal engine and sequence
-    t_start_s: 1.5            # start of the continuous phase (seed paper Sec. 2)
+    t_start_s: 0.0            # start of the run: the start command (1.5: the continuous window alone)
+    handover_s: 1.5           # start sequence -> closed loop (seed paper Sec. 2: from 1.5 s)
     t_end_s: 3.0              # end of the run (seed paper Sec. 4)
     tick_s: 0.001             # plant and actuator tick
     control_period_s: 0.01    # controller period (seed paper Sec. 3.2)

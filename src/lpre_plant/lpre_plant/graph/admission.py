@@ -134,7 +134,24 @@ def _within(names: tuple[str, ...], v: np.ndarray, lo: np.ndarray | float,
                      for i in bad[:3])
 
 
+# Lower bounds of a measured state during a start-up (non-dimensional): pressures are
+# absolute, so > 0; the turbopumps start at rest and may be turned back a little by a
+# backflow, never by a nominal speed (-1); a line's flow reverses in the start's
+# transients (the nominal start reaches -0.19 of nominal through VGO), bounded like the
+# forward flow.
+_STATE_LO = np.array([-1.0 if n.startswith("omega") else
+                      np.nextafter(0.0, 1.0) if n.startswith("p_") else -STATE_MAX
+                      for n in itf.STATE_NAMES])
+
+
 def _states(v: np.ndarray) -> str | None:
+    if np.all(v >= _STATE_LO) and np.all(v <= STATE_MAX):
+        return None
+    return _within(itf.STATE_NAMES, v, _STATE_LO, STATE_MAX, "states")
+
+
+def _equilibrium_states(v: np.ndarray) -> str | None:
+    """An equilibrium (a reference) runs: every state positive."""
     if np.all(v > 0.0) and np.all(v <= STATE_MAX):
         return None
     return _within(itf.STATE_NAMES, v, np.nextafter(0.0, 1.0), STATE_MAX, "states")
@@ -156,7 +173,12 @@ def _angles(v: np.ndarray) -> str | None:
 
 def _reference(v: np.ndarray) -> str | None:
     n = len(itf.STATE_NAMES)
-    return _states(v[:n]) or _sections(v[n:])
+    return _equilibrium_states(v[:n]) or _sections(v[n:])
+
+
+def _levels(v: np.ndarray) -> str | None:
+    """The sequence's discrete commands: 0 (not given) or 1 (given)."""
+    return _within(itf.SEQUENCE_EVENT_NAMES, v, 0.0, 1.0, "command levels")
 
 
 def _setpoint(v: np.ndarray) -> str | None:
@@ -165,11 +187,13 @@ def _setpoint(v: np.ndarray) -> str | None:
 
 _RANGES: Mapping[str, RangeCheck] = {
     itf.TOPIC_STATE: _states,
+    itf.TOPIC_STATE_TRUE: _states,
     itf.TOPIC_REFERENCE: _reference,
     itf.TOPIC_SECTIONS_CMD: _sections,
     itf.TOPIC_ANGLES_CMD: _angles,
     itf.TOPIC_ANGLES: _angles,
     itf.TOPIC_SETPOINT: _setpoint,
+    itf.TOPIC_SEQUENCE_EVENTS: _levels,
 }
 
 

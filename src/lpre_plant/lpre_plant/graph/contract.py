@@ -49,6 +49,7 @@ __all__ = [
     "OUTPUT_NAMES",
     "REFERENCE_NAMES",
     "SECTION_NAMES",
+    "SEQUENCE_EVENT_NAMES",
     "SETPOINT_NAMES",
     "STATE_NAMES",
     "TOPIC_ANGLES",
@@ -58,9 +59,12 @@ __all__ = [
     "TOPIC_OUTPUTS",
     "TOPIC_REFERENCE",
     "TOPIC_SECTIONS_CMD",
+    "TOPIC_SEQUENCE_EVENTS",
     "TOPIC_SETPOINT",
     "TOPIC_STATE",
+    "TOPIC_STATE_TRUE",
     "VECTOR_TOPICS",
+    "ControllerPhase",
     "ControllerStatusCode",
     "QosSpec",
     "VectorTopic",
@@ -106,11 +110,18 @@ OUTPUT_NAMES: tuple[str, ...] = (
     "T_GG_K",
 )
 
+#: The discrete commands of the start sequence, published by the controller node at
+#: every control step: 1.0 once the command has been given (fire the solid-propellant
+#: starter, the gas-generator igniter, the chamber igniter), else 0.0. The plant lights
+#: each one when it sees its level go to 1 (plus its own hardware delay).
+SEQUENCE_EVENT_NAMES: tuple[str, ...] = ("starter", "gg_igniter", "cc_igniter")
+
 #: Controller diagnostics, one message per controller step. ``status`` holds a
 #: ControllerStatusCode; ``deadline_miss`` is the running count of deadline misses
 #: (real-time mode; 0.0 in lockstep); ``reference_t`` the stamp [s] of the
 #: /lpre/reference the step used (the one in force: a refused reference is not), the
-#: report's reference (a trailing field: DESIGN.md's first five stay first).
+#: report's reference; ``phase`` a ControllerPhase, the start sequence (0) or the
+#: closed loop (1) (trailing fields: DESIGN.md's first five stay first).
 CONTROLLER_STATUS_NAMES: tuple[str, ...] = (
     "solve_time_ms",
     "status",
@@ -120,7 +131,15 @@ CONTROLLER_STATUS_NAMES: tuple[str, ...] = (
     "iterations",
     "deadline_miss",
     "reference_t",
+    "phase",
 )
+
+
+class ControllerPhase(enum.IntEnum):
+    """Values of the ``phase`` element of /lpre/controller_status."""
+
+    SEQUENCE = 0  # the start sequencer commands the valves and the igniters
+    CLOSED_LOOP = 1  # the closed-loop controller (or the open loop's held command)
 
 
 class ControllerStatusCode(enum.IntEnum):
@@ -148,6 +167,10 @@ TOPIC_SECTIONS_CMD = "/lpre/valve_sections_cmd"
 TOPIC_ANGLES_CMD = "/lpre/valve_angles_cmd"
 TOPIC_ANGLES = "/lpre/valve_angles"
 TOPIC_CONTROLLER_STATUS = "/lpre/controller_status"
+TOPIC_SEQUENCE_EVENTS = "/lpre/sequence_events"
+#: The plant's true state (non-dimensional, STATE_NAMES), what the KPIs score; /lpre/state
+#: is what the sensors measure of it.
+TOPIC_STATE_TRUE = "/lpre/state_true"
 
 
 #: The node that publishes each topic (DESIGN.md "Topics"): the name its process gives
@@ -166,6 +189,8 @@ TOPIC_OWNERS: Mapping[str, tuple[str, ...]] = MappingProxyType({
     TOPIC_CLOCK: (OWNER_PLANT,),
     TOPIC_STATE: (OWNER_PLANT,),
     TOPIC_OUTPUTS: (OWNER_PLANT,),
+    TOPIC_STATE_TRUE: (OWNER_PLANT,),
+    TOPIC_SEQUENCE_EVENTS: (OWNER_CONTROLLER,),
     TOPIC_REFERENCE: (OWNER_PREPROC,),
     TOPIC_SECTIONS_CMD: (OWNER_CONTROLLER,),
     TOPIC_CONTROLLER_STATUS: (OWNER_CONTROLLER,),
@@ -206,10 +231,10 @@ class QosSpec:
         )
 
 
-#: Streams: reliable and deep enough to hold a whole continuous phase of ticks
-#: (1501 states), so a subscriber that stalls (a slow solve during a fast
+#: Streams: reliable and deep enough to hold a whole 0 to 3 s start-up of ticks
+#: (3001 states), so a subscriber that stalls (a slow solve during a fast
 #: replay) loses nothing.
-DATA_QOS = QosSpec(depth=2000)
+DATA_QOS = QosSpec(depth=3100)
 #: /lpre/reference: latched, so a controller that starts late still gets it.
 LATCHED_QOS = QosSpec(depth=1, transient_local=True)
 #: /clock publisher; rclpy's own /clock subscription is best effort, depth 1,
@@ -241,6 +266,8 @@ VECTOR_TOPICS: Mapping[str, VectorTopic] = _registry(
         VectorTopic(TOPIC_SETPOINT, "setpoint", SETPOINT_NAMES, DATA_QOS),
         VectorTopic(TOPIC_REFERENCE, "reference", REFERENCE_NAMES, LATCHED_QOS),
         VectorTopic(TOPIC_STATE, "state", STATE_NAMES, DATA_QOS),
+        VectorTopic(TOPIC_STATE_TRUE, "true state", STATE_NAMES, DATA_QOS),
+        VectorTopic(TOPIC_SEQUENCE_EVENTS, "sequence events", SEQUENCE_EVENT_NAMES, DATA_QOS),
         VectorTopic(TOPIC_OUTPUTS, "outputs", OUTPUT_NAMES, DATA_QOS),
         VectorTopic(TOPIC_SECTIONS_CMD, "valve sections", SECTION_NAMES, DATA_QOS),
         VectorTopic(TOPIC_ANGLES_CMD, "valve angle commands", ANGLE_NAMES, DATA_QOS),

@@ -205,18 +205,20 @@ def publish_vector(pub, t: float, values: Sequence[float] | np.ndarray, topic: s
 
 
 def declare_run_config(node: Node) -> RunConfig:
-    """Declare seed, start_sections, t_start_s, t_end_s, tick_s, control_period_s;
-    return the RunConfig. start_sections (5 doubles) is where the start sequence
-    ramps the valves; unset, the nominal sections."""
+    """Declare seed, start_sections, t_start_s, t_end_s, tick_s, control_period_s,
+    handover_s; return the RunConfig. start_sections (5 doubles) is where the start
+    sequence ramps the valves; unset, the nominal sections. A node's default window
+    is the whole start-up: t_start_s 0."""
     d = RunConfig()
     seed = node.declare_parameter("seed", d.seed).value
     start = node.declare_parameter("start_sections", Parameter.Type.DOUBLE_ARRAY).value
-    t0 = node.declare_parameter("t_start_s", d.t_start_s).value
+    t0 = node.declare_parameter("t_start_s", 0.0).value
     t1 = node.declare_parameter("t_end_s", d.t_end_s).value
     tick = node.declare_parameter("tick_s", d.tick_s).value
     per = node.declare_parameter("control_period_s", d.control_period_s).value
+    hand = node.declare_parameter("handover_s", d.handover_s).value
     return RunConfig(seed=int(seed), t_start_s=float(t0), t_end_s=float(t1), tick_s=float(tick),
-                     control_period_s=float(per),
+                     control_period_s=float(per), handover_s=float(hand),
                      start_sections=None if start is None else tuple(start))
 
 

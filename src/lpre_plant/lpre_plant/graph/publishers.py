@@ -30,7 +30,7 @@ __all__ = ["ForeignPublisher", "INPUT_TOPICS", "PublisherWatch", "UNKNOWN_NODE_N
 #: these can reach a node.
 INPUT_TOPICS: tuple[str, ...] = (itf.TOPIC_CLOCK, itf.TOPIC_SETPOINT, itf.TOPIC_REFERENCE,
                                  itf.TOPIC_STATE, itf.TOPIC_SECTIONS_CMD, itf.TOPIC_ANGLES_CMD,
-                                 itf.TOPIC_ANGLES)
+                                 itf.TOPIC_ANGLES, itf.TOPIC_SEQUENCE_EVENTS)
 
 
 @dataclass(frozen=True)
