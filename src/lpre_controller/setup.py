@@ -15,7 +15,7 @@ setup(
     version=VERSION,
     description=" ".join(MANIFEST.findtext("description").split()),
     packages=find_packages(include=[PACKAGE, PACKAGE + ".*"]),
-    package_data={PACKAGE: ["py.typed", "config/*.yaml"]},
+    package_data={PACKAGE: ["py.typed", "config/*.yaml", "config/scenarios/*.yaml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),

@@ -6,7 +6,7 @@ builtin a caller would catch anyway, so code that does not know this module
 still handles the error sensibly.
 """
 
-__all__ = ["ControllerError", "LpreControllerError", "SolverError"]
+__all__ = ["ControllerError", "LpreControllerError", "ScenarioError", "SolverError"]
 
 
 class LpreControllerError(Exception):
@@ -24,3 +24,12 @@ class ControllerError(LpreControllerError, ValueError):
 
 class SolverError(LpreControllerError, RuntimeError):
     """A numerical solver (QP, NLP, Riccati or Lyapunov equation) did not succeed."""
+
+
+class ScenarioError(LpreControllerError, ValueError):
+    """A scenario file (lpre_controller.bench.scenario) that cannot be run.
+
+    Raised before any run starts, with one line `scenario FILE: key: reason`
+    naming the file, the key and what is wrong (an unknown key, a wrong type,
+    a time outside the run, an impossible magnitude, a name not in the library).
+    """
