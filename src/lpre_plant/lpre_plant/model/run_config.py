@@ -30,6 +30,7 @@ import numpy as np
 
 from lpre_plant.errors import ModelError, ParameterError
 from lpre_plant.model.faults import Faults, GGIgnitionDelay
+from lpre_plant.model.sensors import SensorModel, SensorSpec
 from lpre_plant.model.open_loop_run import (
     CONTROL_PERIOD_S,
     PLANT_TICK_S,
@@ -49,7 +50,7 @@ from lpre_plant.model.valves import angles_from_sections
 
 __all__ = ["RunConfig", "RunMode", "parse_run_mode", "dispersion_for", "base_sequence",
            "sequence_for", "servo_at_start", "plant_at_start", "CONTROL_PERIOD_S",
-           "initial_command_sections", "HANDOVER_S"]
+           "initial_command_sections", "HANDOVER_S", "run_start"]
 
 HANDOVER_S = CONTINUOUS_PHASE_START_S  # seed paper Sec. 2: the closed loop from 1.5 s
 # How far a time may sit off the tick grid and still be on it [s] (rounding of k tick).
@@ -93,6 +94,8 @@ class RunConfig:
     handover_s: float = HANDOVER_S
     # Faults of the plant and the actuators (faults.py); none by default.
     faults: Faults = field(default_factory=Faults)
+    # What the sensors do to the state the controller receives (sensors.py); ideal by default.
+    sensors: SensorSpec = field(default_factory=SensorSpec)
 
     def __post_init__(self) -> None:
         if not isinstance(self.seed, (int, np.integer)):
@@ -255,11 +258,27 @@ def _servo_for(config: RunConfig) -> ValveServo:
 def plant_at_start(config: RunConfig) -> tuple[Plant, ValveServo]:
     """Plant and servos at t_start, after the run's start sequence up to it (the
     sequence's commands at every control instant, as the graph carries them)."""
+    plant, servo, _ = run_start(config)
+    return plant, servo
+
+
+def run_start(config: RunConfig) -> tuple[Plant, ValveServo, SensorModel]:
+    """Plant, servos and sensors at t_start: `plant_at_start`, and the run's sensors
+    stepped through every tick before t_start (`SensorModel.measure` once per tick on the
+    grid index, in order), so that a run from t_start measures what a run from t = 0
+    measures from t_start on (same noise stream, same delay line)."""
+    if not isinstance(config.sensors, SensorSpec):
+        raise ModelError(f"sensors must be a SensorSpec (SensorSpec.from_mapping), got "
+                         f"{type(config.sensors).__name__}")
     plant = build_plant(dispersion=dispersion_for(config.seed),
                         sequence=base_sequence(config.start_sections), faults=config.faults)
     servo = _servo_for(config)
+    sensors = SensorModel(config.sensors, config.seed)
     if config.first_tick > 0:
-        run_open_loop(plant, config.t_start_s, servo=servo, dt=config.tick_s,
-                      control_period_s=config.control_period_s)
+        x0 = plant.measured_state()
+        pre = run_open_loop(plant, config.t_start_s, servo=servo, dt=config.tick_s,
+                            control_period_s=config.control_period_s)
+        for k in range(config.first_tick):  # the state at tick k: before its step
+            sensors.measure(k, k * config.tick_s, x0 if k == 0 else pre.x[k - 1])
     plant.t = config.tick_time(0)  # the window runs on the grid tick_time(k)
-    return plant, servo
+    return plant, servo, sensors
