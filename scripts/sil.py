@@ -29,9 +29,12 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 from lpre_controller.bench.operating_points import POINT_NAMES, RUN_START_S
-from lpre_controller.bench.sil_graph import SilRun, run_setpoint, run_sil
+from lpre_controller.bench.scenario import list_scenarios, load_scenario
+from lpre_controller.bench.sil_graph import SilRun, run_setpoint, run_sil, scenario_sil_run
+from lpre_controller.errors import ScenarioError
 from lpre_controller.registry import ControllerKind
 from lpre_plant.cli.arg_types import (
     ArgumentParser,
@@ -39,6 +42,7 @@ from lpre_plant.cli.arg_types import (
     int64,
     nonnegative_float,
     output_folder,
+    port_number,
     positive_float,
 )
 from lpre_plant.model.run_config import HANDOVER_S
@@ -53,12 +57,24 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     g.add_argument("--point", choices=sorted(POINT_NAMES), default=None)
     g.add_argument("--setpoint", type=positive_float, nargs=4,
                    metavar=("P_CC", "MR_PI", "MR_CC", "MR_GG"))
-    ap.add_argument("--seed", type=int64, default=-1,
-                    help="dispersion seed, int64 (negative: nominal)")
+    g.add_argument("--scenario", metavar="NAME|FILE.yaml",
+                   help="run a scenario of the library (--list-scenarios) or a file: its "
+                        "setpoint or throttle profile, seed, hand-over, faults and sensors")
+    g.add_argument("--list-scenarios", action="store_true",
+                   help="list the scenario library, a line each, and exit")
+    ap.add_argument("--seed", type=int64, default=None,
+                    help="dispersion seed, int64 (negative: nominal; default -1, or the "
+                         "scenario's)")
+    ap.add_argument("--estimator", choices=("none", "kalman"), default="none",
+                    help="the controller steps on the measured state (none) or on a "
+                         "steady-state Kalman estimate (with noisy sensors)")
+    ap.add_argument("--live", type=port_number, nargs="?", const=8765, default=None,
+                    metavar="PORT", help="serve the run live to Foxglove on "
+                    "ws://127.0.0.1:PORT (default 8765; docs/foxglove/README.md)")
     ap.add_argument("--start", choices=("reference", "nominal"), default="reference",
                     help="start sequence towards the setpoint's u_r (default) or u = 1")
     ap.add_argument("--realtime", action="store_true", help="wall-clock paced, latest inputs")
-    ap.add_argument("--out", type=output_folder, required=True,
+    ap.add_argument("--out", type=output_folder, default=None,
                     help="output folder, new or empty")
     ap.add_argument("--overwrite", action="store_true",
                     help="--out may hold an old run: its files are removed first")
@@ -71,7 +87,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--from", dest="t_start", type=nonnegative_float, default=0.0,
                     metavar="T", help="start the run at T s, on the 10 ms grid, at most the "
                     "hand-over (default 0: the whole start-up; 1.5: the continuous window)")
-    ap.add_argument("--handover", type=positive_float, default=HANDOVER_S, metavar="S",
+    ap.add_argument("--handover", type=positive_float, default=None, metavar="S",
                     help="the start sequencer hands over to the controller at S s "
                          f"(default {HANDOVER_S}; after the last ignition, on the 10 ms grid)")
     ap.add_argument("--throttle", action="store_true",
@@ -85,13 +101,39 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    run = SilRun(controller=args.controller, setpoint=run_setpoint(args.point, args.setpoint),
-                 out=args.out, seed=args.seed, start=args.start, realtime=args.realtime,
-                 record=not args.no_record, report=not args.no_report,
-                 timeout_s=args.timeout, t_end_s=args.t_end, throttle=args.throttle,
-                 overwrite=args.overwrite, allow_foreign=args.allow_foreign_publishers,
-                 t_start_s=args.t_start, handover_s=args.handover)
+    if args.list_scenarios:
+        for name, line in list_scenarios():
+            print(f"{name:30s} {line}")
+        return 0
+    if args.out is None:
+        refuse("--out is required (a new or empty folder)")
+    launch = dict(controller=args.controller, out=args.out, realtime=args.realtime,
+                  record=not args.no_record, report=not args.no_report,
+                  timeout_s=args.timeout, overwrite=args.overwrite,
+                  allow_foreign=args.allow_foreign_publishers, t_start_s=args.t_start,
+                  estimator=args.estimator, live_port=args.live)
+    if args.scenario is not None:
+        if args.throttle or args.t_end is not None or args.start != "reference":
+            refuse("--scenario sets the setpoint or throttle profile, the start and the "
+                   "run's end: drop --throttle, --t-end and --start")
+        try:
+            scenario = load_scenario(args.scenario)
+        except ScenarioError as err:
+            refuse(str(err))
+        run = scenario_sil_run(scenario, **launch, seed=args.seed, handover_s=args.handover)
+    else:
+        run = SilRun(setpoint=run_setpoint(args.point, args.setpoint),
+                     seed=-1 if args.seed is None else args.seed, start=args.start,
+                     t_end_s=args.t_end, throttle=args.throttle,
+                     handover_s=HANDOVER_S if args.handover is None else args.handover,
+                     **launch)
     return run_sil(run, ROOT)
+
+
+def refuse(text: str) -> NoReturn:
+    """One line and exit 2, as a bad option."""
+    print(f"sil.py: error: {text}", file=sys.stderr)
+    raise SystemExit(2)
 
 
 if __name__ == "__main__":

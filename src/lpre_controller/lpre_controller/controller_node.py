@@ -43,6 +43,7 @@ from rclpy.node import Node
 
 from lpre_controller.bench.closed_loop import hand_over, sequence_status
 from lpre_controller.errors import ControllerError
+from lpre_controller.estimation import parse_estimator
 from lpre_controller.registry import ControllerKind, build_controller, load_tuning, settings_class
 from lpre_controller.sequencer import StartSequencer
 from lpre_plant.errors import ParameterError
@@ -103,7 +104,14 @@ class ControllerNode(Node):
         if dt is not None and abs(float(dt) - self.config.control_period_s) > 1e-12:
             raise ParameterError(f"{self.kind}.dt_s = {dt} must equal the run's "
                                  f"control_period_s = {self.config.control_period_s}")
-        self.controller = build_controller(self.kind, values)
+        # with noisy sensors the controller may step on a Kalman estimate (estimation.py)
+        self.estimator = str(self.declare_parameter("estimator", "none").value)
+        parse_estimator(self.estimator)  # one line naming the parameter for another value
+        if self.estimator == "none":
+            self.controller = build_controller(self.kind, values)
+        else:
+            self.controller = build_controller(self.kind, values, estimator=self.estimator,
+                                               sensors=self.config.sensors)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.sequencer = StartSequencer(self.config)
         self.u_prev = initial_command_sections(self.config)
@@ -114,6 +122,12 @@ class ControllerNode(Node):
         self.reference_t = float("nan")  # the stamp of the reference in force (status)
         self.reference: tuple[np.ndarray, np.ndarray] | None = None  # (x_r, u_r) in force
         self._pending_reference: tuple[float, Any] | None = None  # newest, for the next step
+        # lockstep with a throttle node: a reference comes stamped at every control instant,
+        # and a closed-loop step at t waits for it (so the run does not depend on timing)
+        self.reference_each_step = bool(
+            self.declare_parameter("reference_each_step", False).value)
+        self.newest_reference_t = -float("inf")
+        self._deferred: tuple[float, Any] | None = None  # a state waiting for its reference
         self.scaling = engine_scaling(build_engine())
         # references: never going back, at most 1 s after the newest state taken
         # a deep queue: a foreign latched reference must not displace the owner's one
@@ -157,11 +171,16 @@ class ControllerNode(Node):
             what = ", ".join(f"{n} by {v:.3g}" for n, v in bad)
             self.get_logger().error(f"refused the reference of t = {t:.3f} s: it violates the "
                                     f"operational limits ({what}); keeping the last one")
-            return
-        if self.state_in is not None or self.ready is not None:
+        elif self.state_in is not None or self.ready is not None:
             # running: the newest reference is applied at the next control step, so a
             # backlog in the (deep) queue costs one re-linearisation, not one per message
             self._pending_reference = (t, ref)
+        if self.state_in is not None or self.ready is not None or bad:
+            # the answer for instant t is in (a refused one too: the last one stays)
+            self.newest_reference_t = max(self.newest_reference_t, t)
+            if self._deferred is not None and self._has_reference_for(self._deferred[0]):
+                deferred, self._deferred = self._deferred, None
+                self.control(*deferred)
             return
         self._apply_reference(t, ref)
         if self.state_in is None and self.ready is None:
@@ -172,7 +191,13 @@ class ControllerNode(Node):
                        (self.pub_events, 1 + self.extra)],
                 self.on_conversion_listening)
 
+    def _has_reference_for(self, t: float) -> bool:
+        return self.newest_reference_t >= t - 1e-9
+
     def _apply_reference(self, t: float, ref) -> None:
+        if self.reference is not None and np.array_equal(
+                ref, np.concatenate(self.reference)):
+            return  # the same reference re-stamped (lockstep throttling): nothing moves
         self.controller.set_reference(ref, self.u_prev)
         self.reference = (np.asarray(ref[:12], dtype=float), np.asarray(ref[12:], dtype=float))
         self.reference_t = t
@@ -189,6 +214,10 @@ class ControllerNode(Node):
 
     def on_state(self, t: float, x) -> None:
         if self.config.is_control_tick(self.config.tick_index(t)):
+            if (self.reference_each_step and not self.sequencer.commands(t)
+                    and not self._has_reference_for(t)):
+                self._deferred = (t, x)  # stepped when the reference stamped t is in
+                return
             self.control(t, x)
 
     def sample(self) -> None:

@@ -7,7 +7,10 @@ process), waits until the graph is ready, then ticks: each tick it publishes
 the valve angles stamped t_k; at each control instant it first takes the
 start sequence's discrete commands stamped t_k (/lpre/sequence_events: the
 starter and the igniters light when their command comes, plus the engine's
-own delays).
+own delays). /lpre/state carries what the run's sensors measure
+(`model.sensors`, parameter `sensors`); with sensors that are not ideal the
+true state goes on /lpre/state_true too, which the report scores. The run's
+faults (parameter `faults`) act in the compiled plant.
 
 * lockstep (default): it waits for those angles and commands; a tick that does
   not get them within input_timeout_s is an error naming the node and the tick.
@@ -40,7 +43,7 @@ from lpre_plant.graph.node_support import (
     run_node,
     vector_publisher,
 )
-from lpre_plant.model.run_config import RunMode, plant_at_start
+from lpre_plant.model.run_config import RunMode, run_start
 
 __all__ = ["PlantNode", "main"]
 
@@ -65,10 +68,15 @@ class PlantNode(Node):
         # realtime: the actuator steps its servo on /lpre/state, so it is one more
         # listener there besides those ready_state_subscribers counts (controller, recorder)
         self.state_subscribers += 1 if self.mode == RunMode.REALTIME else 0
-        self.plant, servo = plant_at_start(self.config)
+        self.plant, servo, self.sensors = run_start(self.config)
+        # /lpre/state is what the sensors measure; the true state goes on /lpre/state_true
+        # when they are not ideal (with ideal sensors the two are the same values)
+        self.publish_true = not self.config.sensors.is_ideal
         self.pub_clock = self.create_publisher(Clock, itf.TOPIC_CLOCK,
                                                itf.qos_for(itf.TOPIC_CLOCK).to_rclpy())
         self.pub_state = vector_publisher(self, itf.TOPIC_STATE)
+        self.pub_true = (vector_publisher(self, itf.TOPIC_STATE_TRUE) if self.publish_true
+                         else None)
         self.pub_outputs = vector_publisher(self, itf.TOPIC_OUTPUTS)
         self.angles: dict[int, object] = {}
         self.events: dict[int, object] = {}
@@ -122,6 +130,7 @@ class PlantNode(Node):
             lambda: self.pub_state.get_subscription_count() >= self.state_subscribers
             and self.pub_clock.get_subscription_count() >= self.extra
             and self.pub_outputs.get_subscription_count() >= self.extra
+            and (self.pub_true is None or self.pub_true.get_subscription_count() >= self.extra)
             and self.count_publishers(itf.TOPIC_ANGLES) >= 1
             and self.count_publishers(itf.TOPIC_SEQUENCE_EVENTS) >= 1, self.ready_timeout_s)
         if ok:
@@ -130,8 +139,13 @@ class PlantNode(Node):
 
     def publish_tick(self, t: float) -> None:
         self.pub_clock.publish(Clock(clock=_stamp(t)))
-        publish_vector(self.pub_state, t, self.plant.measured_state(), itf.TOPIC_STATE)
-        if self.config.is_control_tick(self.config.tick_index(t)):  # monitoring at 100 Hz
+        x_true = self.plant.measured_state()
+        k = self.config.tick_index(t)
+        y = self.sensors.measure(self.config.first_tick + k, t, x_true)
+        publish_vector(self.pub_state, t, y, itf.TOPIC_STATE)
+        if self.pub_true is not None:
+            publish_vector(self.pub_true, t, x_true, itf.TOPIC_STATE_TRUE)
+        if self.config.is_control_tick(k):  # monitoring at 100 Hz
             publish_vector(self.pub_outputs, t, self.plant.outputs(), itf.TOPIC_OUTPUTS)
 
     def run(self) -> int:

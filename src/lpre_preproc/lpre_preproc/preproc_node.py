@@ -7,7 +7,12 @@ refused setpoint answers successful=false with the reason, publishes nothing
 and leaves the reference in force. An accepted one is published on
 /lpre/reference (transient local, depth 1) stamped with the simulation time,
 and shown in the parameters `reference.*`, which only the node writes. A
-setpoint on /lpre/setpoint goes through the same parameter change. At
+setpoint on /lpre/setpoint goes through the same parameter change and is
+answered with one reference stamped with the setpoint's own time: the new one,
+or, for a setpoint equal to the one in force or a refused one, the reference
+in force re-stamped (no solve). So a throttle node that sends a setpoint at
+every control instant (lockstep) gets a reference at every instant, and the
+controller can wait for it. At
 start-up the node publishes the reference of its initial setpoint (nominal by
 default) or, if that one is refused, exits with the reason.
 
@@ -17,7 +22,9 @@ Run: python -m lpre_preproc.preproc_node [--ros-args -p setpoint:="[0.7, 5.25, 6
 from __future__ import annotations
 
 import sys
+from typing import Any
 
+import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -94,6 +101,8 @@ class PreprocNode(Node):
             raise SetpointError(f"parameter setpoint refused: {err}") from err
         self._pending: Reference | None = None
         self._writing_reference = False
+        self._stamp: float | None = None  # the stamp of the setpoint being answered
+        self._last_published: tuple[float, Any] | None = None
         self.published = 0
         self.refused = 0
         for param in _reference_parameters(self.reference):
@@ -143,16 +152,35 @@ class PreprocNode(Node):
         self._publish()
 
     def on_setpoint(self, t: float, values) -> None:
-        """A setpoint on /lpre/setpoint: the same path as a parameter change."""
-        result = self.set_parameters(
-            [Parameter("setpoint", Parameter.Type.DOUBLE_ARRAY, [float(v) for v in values])])[0]
-        if not result.successful:
-            self.get_logger().error(f"/lpre/setpoint at t = {t:.3f} s refused: {result.reason}")
+        """A setpoint on /lpre/setpoint: the same path as a parameter change, answered
+        with a reference stamped t (the one in force re-stamped when it is the same
+        setpoint or refused)."""
+        self._stamp = t
+        try:
+            if list(values) == self.reference.setpoint.as_array().tolist():
+                self._publish(log=False)
+                return
+            result = self.set_parameters([Parameter(
+                "setpoint", Parameter.Type.DOUBLE_ARRAY, [float(v) for v in values])])[0]
+            if not result.successful:
+                self.get_logger().error(f"/lpre/setpoint at t = {t:.3f} s refused: "
+                                        f"{result.reason}; the reference in force stays")
+                self._publish(log=False)
+        finally:
+            self._stamp = None
 
-    def _publish(self) -> None:
-        t = self.sim_clock.now_s() or 0.0  # 0 before the plant's first /clock
-        publish_vector(self.pub, t, self.reference.as_vector(), itf.TOPIC_REFERENCE)
+    def _publish(self, log: bool = True) -> None:
+        # a setpoint's own stamp; else the newest /clock (0 before the plant's first)
+        t = self._stamp if self._stamp is not None else (self.sim_clock.now_s() or 0.0)
+        vector = self.reference.as_vector()
+        if self._last_published is not None and self._last_published[0] == t and np.array_equal(
+                self._last_published[1], vector):
+            return  # this very message is out already (the first setpoint at the start)
+        publish_vector(self.pub, t, vector, itf.TOPIC_REFERENCE)
+        self._last_published = (t, vector)
         self.published += 1
+        if not log:
+            return
         ref = self.reference
         name, margin = ref.min_margin
         self.get_logger().info(

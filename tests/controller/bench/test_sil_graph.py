@@ -79,6 +79,8 @@ def _run(tmp_path: Path, **kw) -> SilRun:
 
 
 def test_run_parameters_of_the_default_run(tmp_path):
+    from lpre_plant.model.sensors import SensorSpec
+
     params = run_parameters(_run(tmp_path))
 
     assert params["seed"] == -1 and params["mode"] == "lockstep"
@@ -86,6 +88,51 @@ def test_run_parameters_of_the_default_run(tmp_path):
     assert len(params["start_sections"]) == 5
     assert all(isinstance(v, float) for v in params["start_sections"])
     assert "t_end_s" not in params
+    # the whole start-up from the start command, the hand-over at 1.5 s
+    assert params["t_start_s"] == 0.0 and params["handover_s"] == 1.5
+    assert json.loads(params["faults"]) == []
+    assert SensorSpec.from_mapping(json.loads(params["sensors"])).is_ideal
+
+
+def test_a_scenario_gives_the_run_its_faults_sensors_and_hand_over(tmp_path):
+    from lpre_controller.bench.scenario import load_scenario
+    from lpre_controller.bench.sil_graph import scenario_sil_run
+    from lpre_plant.model.faults import Faults
+    from lpre_plant.model.sensors import SensorSpec
+
+    scenario = load_scenario("dispersed_fault_noisy")
+    run = scenario_sil_run(scenario, controller="lqr", out=tmp_path, seed=None)
+    params = run_parameters(run)
+
+    assert run.seed == scenario.seed == 7 and params["seed"] == 7
+    assert Faults.from_mapping(json.loads(params["faults"])) == scenario.faults
+    assert SensorSpec.from_mapping(json.loads(params["sensors"])) == scenario.sensors
+    assert not scenario.sensors.is_ideal and scenario.faults.faults
+    assert scenario_sil_run(scenario, controller="lqr", out=tmp_path, seed=3).seed == 3
+    throttled = scenario_sil_run(load_scenario("throttle_up_1_2"), controller="mpc",
+                                 out=tmp_path)
+    assert throttled.throttle and throttled.throttle_profile is not None
+
+
+@pytest.mark.parametrize(
+    ("options", "words"),
+    [
+        ({"handover_s": 0.3}, "not after the start sequence's last command"),
+        ({"handover_s": 3.2}, "must be before the run's end"),
+        ({"handover_s": float("nan")}, "handover_s must be a finite number"),
+        ({"handover_s": 1.234}, "not on the control grid"),
+        ({"t_start_s": 1.6}, "after handover_s = 1.5 s"),
+    ],
+    ids=["before-the-last-ignition", "after-the-end", "nan", "off-grid", "window-after"],
+)
+def test_a_bad_hand_over_is_refused_with_its_reason_before_any_node_starts(
+        tmp_path, repo_root, capsys, options, words):
+    run = _run(tmp_path / "out", **options)
+
+    assert run_sil(run, repo_root) == EXIT_REFUSED
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("sil: run refused: ") and words in err[0], err
+    assert not (tmp_path / "out").exists()  # nothing on disk touched
 
 
 @pytest.mark.parametrize(

@@ -115,6 +115,17 @@ class ForeignCheck:
                 "the keyed nodes drop their messages)")
 
 
+def ros_value(v: object) -> str:
+    """A parameter value as rcl parses `-p NAME:=VALUE` (YAML): lists as JSON arrays, a
+    string as a single-quoted YAML scalar (so JSON text stays one string), the rest as
+    written."""
+    if isinstance(v, list | tuple):
+        return json.dumps(v)
+    if isinstance(v, str):
+        return "'" + v.replace("'", "''") + "'"
+    return str(v)
+
+
 class GraphProcesses:
     """The node processes of one run, started and stopped by PID (process group)."""
 
@@ -134,7 +145,7 @@ class GraphProcesses:
         if params_file is not None:
             ros += ["--params-file", str(params_file)]
         for k, v in params.items():
-            ros += ["-p", f"{k}:={json.dumps(v) if isinstance(v, list | tuple) else v}"]
+            ros += ["-p", f"{k}:={ros_value(v)}"]
         cmd = [sys.executable, *module_or_script, *ros]
         with open(self.log_path(name), "w") as log:  # the child keeps its own descriptor
             self.procs[name] = subprocess.Popen(cmd, env=self.env, stdout=log,

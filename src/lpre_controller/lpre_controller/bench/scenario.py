@@ -157,7 +157,7 @@ class Scenario:
 
     def _config(self, start_sections: Sequence[float] | None) -> RunConfig:
         return RunConfig(seed=self.seed, t_start_s=self.window_start_s, t_end_s=self.t_end_s,
-                         handover_s=self.handover_s, faults=self.faults,
+                         handover_s=self.handover_s, faults=self.faults, sensors=self.sensors,
                          start_sections=None if start_sections is None
                          else tuple(float(v) for v in start_sections))
 

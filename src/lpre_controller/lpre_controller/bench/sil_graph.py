@@ -46,7 +46,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -60,13 +60,17 @@ from lpre_controller.bench.graph_processes import (
     signal_exit_code,
 )
 from lpre_controller.bench.operating_points import THROTTLE_END_S, Setpoint4, point_setpoint
+from lpre_controller.bench.scenario import Scenario
+from lpre_controller.bench.schedule import ThrottleProfile
 from lpre_controller.registry import tuning_file
 from lpre_plant.cli.output_folder import check_run_folder, prepare_run_folder
 from lpre_plant.errors import ModelError, OutputFolderError
 from lpre_plant.graph.authentication import RUN_KEY_ENV, new_run_key
 from lpre_plant.graph.contract import TOPIC_REFERENCE
 from lpre_plant.graph.publishers import PublisherWatch
+from lpre_plant.model.faults import Faults
 from lpre_plant.model.run_config import HANDOVER_S, RunConfig
+from lpre_plant.model.sensors import SensorSpec
 from lpre_preproc.errors import SetpointError
 
 __all__ = [
@@ -79,6 +83,7 @@ __all__ = [
     "run_parameters",
     "run_setpoint",
     "run_sil",
+    "scenario_sil_run",
     "sil_params_file",
     "start_sections",
 ]
@@ -126,10 +131,34 @@ class SilRun:
     allow_foreign: bool = False  # go on with a foreign publisher on an input topic
     t_start_s: float = 0.0  # the whole start-up; HANDOVER_S: the continuous window alone
     handover_s: float = HANDOVER_S  # the start sequencer hands over to the controller
+    faults: Faults = field(default_factory=Faults)  # the run's faults (a scenario's)
+    sensors: SensorSpec = field(default_factory=SensorSpec)  # what /lpre/state measures
+    estimator: str = "none"  # the controller steps on the measurement, or a Kalman estimate
+    # the throttle node's profile and rate limit (None: its defaults)
+    throttle_profile: ThrottleProfile | None = None
+    throttle_rate_max_per_s: float | None = None
+    live_port: int | None = None  # serve the run to Foxglove on 127.0.0.1:PORT
+    scenario: str | None = None  # the scenario's name, for the record
 
     @property
     def mode(self) -> str:
         return "realtime" if self.realtime else "lockstep"
+
+
+def scenario_sil_run(scenario: Scenario, **options: Any) -> SilRun:
+    """The SilRun of a scenario (`bench.scenario`): its setpoint or throttle profile, seed,
+    start, hand-over, end, faults and sensors; `options` are the launch's own (controller,
+    out, mode, ...) and may override the seed and t_start_s (default 0: the whole
+    start-up, whatever window the scenario's in-process runs start at)."""
+    fields: dict[str, Any] = dict(
+        setpoint=scenario.target_setpoint(), seed=scenario.seed, start=scenario.start,
+        handover_s=scenario.handover_s, t_end_s=scenario.t_end_s, faults=scenario.faults,
+        sensors=scenario.sensors, scenario=scenario.name, throttle=scenario.throttle is not None,
+        throttle_profile=scenario.throttle,
+        throttle_rate_max_per_s=(scenario.throttle_rate_max_per_s
+                                 if scenario.throttle is not None else None))
+    fields.update({k: v for k, v in options.items() if v is not None})
+    return SilRun(**fields)
 
 
 def start_sections(setpoint: Sequence[float]) -> list[float]:
@@ -151,14 +180,17 @@ def run_parameters(run: SilRun) -> dict[str, Any]:
     params: dict[str, Any] = {"seed": run.seed, "mode": run.mode,
                               "extra_subscribers": 1 if run.record else 0,
                               "t_start_s": float(run.t_start_s),
-                              "handover_s": float(run.handover_s)}
+                              "handover_s": float(run.handover_s),
+                              "faults": json.dumps(run.faults.to_mapping()),
+                              "sensors": json.dumps(run.sensors.to_mapping())}
     if run.t_end_s is not None:
         params["t_end_s"] = run.t_end_s
     elif run.throttle:
         params["t_end_s"] = THROTTLE_END_S
     # the nodes would refuse the same: say it once, before any of them starts
     RunConfig(seed=run.seed, t_start_s=params["t_start_s"],
-              t_end_s=params.get("t_end_s", RunConfig().t_end_s), handover_s=run.handover_s)
+              t_end_s=params.get("t_end_s", RunConfig().t_end_s), handover_s=run.handover_s,
+              faults=run.faults, sensors=run.sensors)
     if run.start == "reference":
         params["start_sections"] = start_sections(run.setpoint)
     return params
@@ -213,17 +245,33 @@ def _start_nodes(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag
         starts.append(("recorder", ["scripts/record.py"], {"output": str(bag)}, None))
     starts.append(("preproc", ["-m", "lpre_preproc.preproc_node"],
                    {"setpoint": list(run.setpoint)}, None))
+    if run.live_port is not None:
+        starts.append(("live_view", ["-m", "lpre_plant.recording.live_view_node"],
+                       {"port": run.live_port, "mode": run.mode}, None))
     starts.append(("controller", ["-m", "lpre_controller.controller_node"],
-                   {**params, "controller": run.controller}, tuning_file()))
+                   {**params, "controller": run.controller, "estimator": run.estimator,
+                    # lockstep throttling: each closed-loop step waits for its reference
+                    "reference_each_step": run.throttle and not run.realtime},
+                   tuning_file()))
     if run.throttle:
         starts.append(("throttle", ["-m", "lpre_controller.throttle_node"],
-                       {"subscribers": 2 if run.record else 1}, None))
+                       _throttle_parameters(run, params), None))
     starts.append(("conversion", ["-m", "lpre_plant.conversion_node"],
                    params, sil_params))
     starts.append(("actuator", ["-m", "lpre_plant.actuator_node"], params, sil_params))
     for name, cmd, node_params, params_file in starts:
         signals.check()
         graph.start(name, cmd, node_params, params_file)
+
+
+def _throttle_parameters(run: SilRun, params: dict[str, Any]) -> dict[str, Any]:
+    """The throttle node's: its listeners, the run's mode and window, and the profile."""
+    out: dict[str, Any] = {"subscribers": 2 if run.record else 1, "mode": run.mode}
+    if run.throttle_profile is not None:
+        out["profile"] = [float(v) for pt in run.throttle_profile.points for v in pt]
+    if run.throttle_rate_max_per_s is not None:
+        out["rate_max_per_s"] = float(run.throttle_rate_max_per_s)
+    return out
 
 
 def _wait_until_heard(graph: GraphProcesses, run: SilRun, signals: StopSignals,
@@ -241,6 +289,8 @@ def _wait_until_heard(graph: GraphProcesses, run: SilRun, signals: StopSignals,
                       f"the recorder recorded no {TOPIC_REFERENCE}"))
     if run.throttle:
         waits.append(("throttle", "ready:", "the throttle node did not get ready"))
+    if run.live_port is not None:
+        waits.append(("live_view", '"event": "ready"', "the live view did not start"))
     for name, text, what in waits:
         left = max(0.0, run.timeout_s - (time.monotonic() - t0))
         try:
@@ -248,6 +298,19 @@ def _wait_until_heard(graph: GraphProcesses, run: SilRun, signals: StopSignals,
         except LogWaitTimeout:
             raise RuntimeError(f"{what} within {run.timeout_s:g} s; "
                                f"see {graph.log_path(name)}") from None
+    if run.live_port is not None:
+        _say(f"live view: {_live_url(graph.log_path('live_view'))} (Foxglove: open a "
+             "connection, Foxglove WebSocket; layout docs/foxglove/lpre_layout.json)")
+
+
+def _live_url(log: Path) -> str:
+    """The url of the live view's JSON `ready` line in its log."""
+    for line in log.read_text(errors="replace").splitlines():
+        with contextlib.suppress(ValueError):
+            doc = json.loads(line)
+            if isinstance(doc, dict) and doc.get("event") == "ready":
+                return str(doc.get("url"))
+    return "(see the live view's log)"
 
 
 def _watch(graph: GraphProcesses, run: SilRun, signals: StopSignals, t0: float,

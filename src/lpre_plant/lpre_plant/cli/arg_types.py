@@ -32,6 +32,7 @@ __all__ = [
     "ROS_DOMAIN_MAX",
     "finite_float",
     "float_above",
+    "port_number",
     "int64",
     "nonnegative_float",
     "nonnegative_int",
@@ -136,6 +137,17 @@ def ros_domain_id(text: str) -> int:
         raise _bad(f"a ROS domain id 0..{ROS_DOMAIN_MAX}", text) from None
     if not 0 <= value <= ROS_DOMAIN_MAX:
         raise _bad(f"a ROS domain id 0..{ROS_DOMAIN_MAX}", text)
+    return value
+
+
+def port_number(text: str) -> int:
+    """A TCP port: an integer 1..65535."""
+    try:
+        value = int(text, 10)
+    except ValueError:
+        raise _bad("a TCP port 1..65535", text) from None
+    if not 1 <= value <= 65535:
+        raise _bad("a TCP port 1..65535", text)
     return value
 
 

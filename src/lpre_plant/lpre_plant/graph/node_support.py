@@ -34,7 +34,9 @@ from lpre_plant.graph import contract as itf
 from lpre_plant.graph.admission import Admission, Cause, StampRule
 from lpre_plant.graph.authentication import run_key_from_env, sign
 from lpre_plant.graph.input_pump import InputPump
+from lpre_plant.model.faults import Faults
 from lpre_plant.model.run_config import RunConfig, RunMode, parse_run_mode
+from lpre_plant.model.sensors import SensorSpec
 
 __all__ = ["VectorInput", "VectorPublisher", "node_key", "drop_counts", "drop_line",
            "publish_vector", "declare_run_config", "declare_run_mode",
@@ -204,11 +206,23 @@ def publish_vector(pub, t: float, values: Sequence[float] | np.ndarray, topic: s
     pub.publish(itf.pack(t, values, itf.VECTOR_TOPICS[topic].names))
 
 
+def _json_parameter(node: Node, name: str, default: str):
+    """A parameter holding JSON (a scenario's faults or sensors section): the parsed
+    value, or ParameterError naming the parameter."""
+    text = node.declare_parameter(name, default).value
+    try:
+        return json.loads(text)
+    except (TypeError, ValueError) as err:
+        raise ParameterError(f"parameter {name} must be JSON, got {text!r}: {err}") from None
+
+
 def declare_run_config(node: Node) -> RunConfig:
     """Declare seed, start_sections, t_start_s, t_end_s, tick_s, control_period_s,
-    handover_s; return the RunConfig. start_sections (5 doubles) is where the start
-    sequence ramps the valves; unset, the nominal sections. A node's default window
-    is the whole start-up: t_start_s 0."""
+    handover_s, faults and sensors; return the RunConfig. start_sections (5 doubles) is
+    where the start sequence ramps the valves; unset, the nominal sections. A node's
+    default window is the whole start-up: t_start_s 0. faults and sensors are JSON
+    (`Faults.to_mapping`, `SensorSpec.to_mapping`: what a scenario file says), the same
+    string for every node of a run, so each derives the same hardware."""
     d = RunConfig()
     seed = node.declare_parameter("seed", d.seed).value
     start = node.declare_parameter("start_sections", Parameter.Type.DOUBLE_ARRAY).value
@@ -217,9 +231,11 @@ def declare_run_config(node: Node) -> RunConfig:
     tick = node.declare_parameter("tick_s", d.tick_s).value
     per = node.declare_parameter("control_period_s", d.control_period_s).value
     hand = node.declare_parameter("handover_s", d.handover_s).value
+    faults = Faults.from_mapping(_json_parameter(node, "faults", "[]"))
+    sensors = SensorSpec.from_mapping(_json_parameter(node, "sensors", "{}"))
     return RunConfig(seed=int(seed), t_start_s=float(t0), t_end_s=float(t1), tick_s=float(tick),
-                     control_period_s=float(per), handover_s=float(hand),
-                     start_sections=None if start is None else tuple(start))
+                     control_period_s=float(per), handover_s=float(hand), faults=faults,
+                     sensors=sensors, start_sections=None if start is None else tuple(start))
 
 
 def declare_run_mode(node: Node) -> RunMode:

@@ -30,13 +30,13 @@ import numpy as np
 
 from lpre_plant.errors import ModelError, ParameterError
 from lpre_plant.model.faults import Faults, GGIgnitionDelay
-from lpre_plant.model.sensors import SensorModel, SensorSpec
 from lpre_plant.model.open_loop_run import (
     CONTROL_PERIOD_S,
     PLANT_TICK_S,
     run_open_loop,
 )
 from lpre_plant.model.plant import Plant, build_plant
+from lpre_plant.model.sensors import SensorModel, SensorSpec
 from lpre_plant.model.servo import ValveServo
 from lpre_plant.model.start_sequence import (
     CONTINUOUS_PHASE_END_S,
