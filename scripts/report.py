@@ -1,13 +1,16 @@
 #!/usr/bin/env python3
 """KPIs and plots of one recorded run: scripts/report.py RUN.mcap [--out DIR].
 
-Reads /lpre/state (x), /lpre/valve_sections_cmd or else /lpre/valve_angles
-(u; angles are turned into sections) and /lpre/reference (its last message
-gives p_CC_r = x_r[2] and the reference mixture ratios of the x_r flows; a
-recording without it falls back to /lpre/setpoint), computes the KPIs of
+Reads /lpre/state_true (the plant's true state x; /lpre/state when the recording
+has no state_true), /lpre/valve_sections_cmd or else /lpre/valve_angles
+(u; angles are turned into sections) and /lpre/reference (the one the controller's
+last step used gives p_CC_r = x_r[2] and the reference mixture ratios of the x_r
+flows; a recording without it falls back to /lpre/setpoint), computes the KPIs of
 lpre_plant.evaluation.kpis (the sectional velocity limits included unless --no-rates),
 writes DIR/kpis.json and four PNG plots (p_cc, mixture_ratios,
-speeds, sections) and prints the KPI table. Messages the nodes would drop
+speeds, sections, summary) and prints the KPI table; a run whose reference moves
+(throttling) is also scored per plateau of constant reference ("plateaus" in
+kpis.json, a second table). Messages the nodes would drop
 are skipped and counted (one line on stderr, and "skipped_messages" in
 kpis.json). Exit status 0, or 2 (one line on stderr) for a missing file, a
 missing topic, unusable data, or a truncated or damaged file without
@@ -29,7 +32,7 @@ from collections.abc import Sequence
 from lpre_plant.cli import arg_types
 from lpre_plant.evaluation.kpis import KpiWindow
 from lpre_plant.evaluation.recorded_run import U_SOURCES, describe_skipped
-from lpre_plant.evaluation.report import format_table, report_recording
+from lpre_plant.evaluation.report import format_plateau_table, format_table, report_recording
 from lpre_plant.recording.scan import TruncatedRecordingWarning
 
 
@@ -80,6 +83,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"report.py: skipped messages the nodes would drop: {describe_skipped(skipped)}",
               file=sys.stderr)
     print(format_table(report.kpis))
+    if report.plateau_scores is not None:
+        scores = report.plateau_scores
+        print(f"\n{len(scores.plateaus)} plateau(s) among {len(scores.segments)} reference "
+              f"segments (a plateau: at least {scores.min_length_s:g} s of one reference; "
+              f"the table above is against the last):")
+        print(format_plateau_table(scores.plateaus))
     print(f"wrote {', '.join(str(p) for p in report.files)}")
     return 0
 

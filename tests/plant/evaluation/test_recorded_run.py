@@ -62,7 +62,7 @@ def test_series_adapter_prefers_commands_and_the_reference(scaling):
     ref = data[itf.TOPIC_REFERENCE]  # a leading "t" column in names and data is accepted
     data[itf.TOPIC_REFERENCE] = _series(ref.t, np.hstack([ref.t[:, None], ref.data]), ref.names)
     arrays = arrays_from_series(data, scaling)
-    assert arrays.source == {"u_topic": itf.TOPIC_SECTIONS_CMD,
+    assert arrays.source == {"state_topic": itf.TOPIC_STATE, "u_topic": itf.TOPIC_SECTIONS_CMD,
                              "setpoint_topic": itf.TOPIC_REFERENCE}
     np.testing.assert_allclose(arrays.u, 1.1)
     np.testing.assert_allclose(arrays.setpoint, NOMINAL, rtol=1e-12)

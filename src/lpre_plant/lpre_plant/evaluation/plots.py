@@ -104,11 +104,13 @@ def _draw_p_cc(ax, kpis: Kpis, t, x, history=None) -> None:
     p_ref = kpis.setpoint["p_CC_r"]
     band = kpis.window.settling_band_pct / 100.0 * p_ref
     ax.plot(t, x[:, _I_PCC], label="p_CC")
-    if history is not None and len(history[0]) > 1:  # a moving reference: draw it
+    # a reference re-stamped with the value it had is the same reference (plateaus.py)
+    moves = 0 if history is None else int(np.count_nonzero(np.diff(history[1])))
+    if history is not None and moves > 0:  # a moving reference: draw it
         t_ref = np.append(np.maximum(history[0], t[0]), t[-1])
         p_hist = np.append(history[1], history[1][-1])
         ax.step(t_ref, p_hist, where="post", color="k", lw=0.8,
-                label=f"p_CC_r ({len(history[0])} references; KPIs on the last)")
+                label=f"p_CC_r ({moves + 1} values; whole-run KPIs on the last)")
     else:
         ax.axhline(p_ref, color="k", lw=0.8, label="p_CC_r")
     ax.axhspan(p_ref - band, p_ref + band, color="g", alpha=0.15,

@@ -1,13 +1,21 @@
 """The arrays the KPIs need, taken from a recording of the ROS graph.
 
-A recording holds /lpre/state (x), /lpre/valve_sections_cmd or else
-/lpre/valve_angles (u; angles are turned into sections) and /lpre/reference:
-the reference the controller used gives p_CC_r = x_r[2] and the reference
+A recording holds the state x, /lpre/valve_sections_cmd or else /lpre/valve_angles
+(u; angles are turned into sections) and /lpre/reference. The state scored is the
+plant's true state, /lpre/state_true, when the recording has it, else /lpre/state
+(older recordings; without sensors the two are equal); ``source["state_topic"]`` says
+which. The reference the controller used gives p_CC_r = x_r[2] and the reference
 mixture ratios of the x_r flows (a recording without it falls back to
 /lpre/setpoint). Which one the controller used is what its last
 /lpre/controller_status says (``reference_t``, the stamp of the reference in
 force: a reference the controller refused is never scored against); a recording
 whose status has no such field is scored against the last reference, as before.
+The references in force over the run (`RunArrays.reference_history`) are those the
+controller's steps name, each from the first step that used it (without
+``reference_t``: every reference from its stamp; without /lpre/reference: every
+setpoint), for the per-plateau scoring (`lpre_plant.evaluation.plateaus`). The events
+of the run (`events.events_from_series`) come with the arrays, so the report reads the
+recording once.
 `arrays_from_series` turns the reader's series (topic -> t, data, names) into
 a `RunArrays` on plain arrays; `load_run` reads them from an MCAP file with
 `lpre_plant.recording` (imported when first needed).
@@ -24,6 +32,8 @@ from typing import Any
 import numpy as np
 
 from lpre_plant.errors import KpiError
+from lpre_plant.evaluation.events import Event, events_from_series
+from lpre_plant.evaluation.plateaus import ReferenceHistory
 from lpre_plant.graph.contract import (
     ANGLE_NAMES,
     REFERENCE_NAMES,
@@ -36,17 +46,20 @@ from lpre_plant.graph.contract import (
     TOPIC_SECTIONS_CMD,
     TOPIC_SETPOINT,
     TOPIC_STATE,
+    TOPIC_STATE_TRUE,
 )
 from lpre_plant.model.scaling import Scaling
 from lpre_plant.model.valves import sections_from_angles
 
 __all__ = [
+    "STAMP_MATCH_S",
     "U_SOURCES",
     "RunArrays",
     "arrays_from_series",
     "describe_skipped",
     "load_run",
     "reference_in_force",
+    "references_per_step",
     "setpoint_from_reference",
     "skipped_messages",
 ]
@@ -54,6 +67,9 @@ __all__ = [
 #: Where u comes from: the commands, the actual angles, or the commands when recorded.
 U_SOURCES = ("auto", "cmd", "angles")
 _I_PCC = 2
+#: A status's reference_t names the reference stamped within this [s] (both are the same
+#: float of simulation time; 1 ns, the recording's log-time resolution).
+STAMP_MATCH_S = 1e-9
 
 
 @dataclass(frozen=True)
@@ -63,7 +79,9 @@ class RunArrays:
     x (N, 12) and u (M, 5) non-dimensional; setpoint (p_CC_r, MR_PI_r,
     MR_CC_r, MR_GG_r); reference (17,) x_r and u_r when the recording has it
     (its last message); p_cc_r_history: (stamps, p_CC_r) of every reference
-    message, for the plot of a run whose reference moves (throttling).
+    message, for the plot of a run whose reference moves (throttling);
+    reference_history: the setpoints in force over the run, from when each was first in
+    force (module docstring); events: the ignitions and hand-overs the recording holds.
     """
 
     t_x_s: np.ndarray
@@ -74,6 +92,8 @@ class RunArrays:
     reference: np.ndarray | None = None
     source: Mapping[str, Any] = field(default_factory=dict)
     p_cc_r_history: tuple[np.ndarray, np.ndarray] | None = None
+    reference_history: ReferenceHistory | None = None
+    events: tuple[Event, ...] = ()
 
 
 def setpoint_from_reference(reference, scaling: Scaling) -> np.ndarray:
@@ -91,11 +111,46 @@ def reference_in_force(status: Any, t_ref: np.ndarray) -> tuple[int, np.ndarray]
     if status is None or "reference_t" not in names or len(status.t) == 0:
         return None
     used_t = np.asarray(status.data, dtype=float)[:, names.index("reference_t")]
-    hits = np.isclose(t_ref[:, None], used_t[None, :], rtol=0.0, atol=1e-9)
+    hits = np.isclose(t_ref[:, None], used_t[None, :], rtol=0.0, atol=STAMP_MATCH_S)
     last = np.flatnonzero(hits[:, -1])
     if last.size == 0:
         return None
     return int(last[-1]), hits.any(axis=1)
+
+
+def references_per_step(status: Any, t_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(times, reference indices) of the controller's steps whose ``reference_t`` names a
+    reference of `t_ref` (of equal stamps, the last recorded); steps naming none (before
+    the first reference the status carries -1) are left out. Empty without the field."""
+    names = tuple(getattr(status, "names", ()) or ())
+    if status is None or "reference_t" not in names or len(status.t) == 0 or len(t_ref) == 0:
+        return np.empty(0), np.empty(0, dtype=int)
+    used_t = np.asarray(status.data, dtype=float)[:, names.index("reference_t")]
+    order = np.argsort(t_ref, kind="stable")  # equal stamps stay in file order
+    sorted_t = np.asarray(t_ref, dtype=float)[order]
+    j = np.searchsorted(sorted_t, used_t + STAMP_MATCH_S, side="right") - 1
+    jc = np.clip(j, 0, None)
+    hit = (j >= 0) & (np.abs(sorted_t[jc] - used_t) <= STAMP_MATCH_S)
+    return np.asarray(status.t, dtype=float)[hit], order[jc[hit]]
+
+
+def _setpoints(references: np.ndarray, scaling: Scaling) -> np.ndarray:
+    """(K, 4) setpoints of (K, 17) references (`setpoint_from_reference`, row by row)."""
+    x_r = np.asarray(references, dtype=float)[:, :12]
+    mr_cc, mr_gg, mr_pi = (np.asarray(m, dtype=float) for m in scaling.mixture_ratios(x_r))
+    return np.column_stack([x_r[:, _I_PCC], mr_pi, mr_cc, mr_gg])
+
+
+def _history_in_force(status: Any, t_ref: np.ndarray, ref: np.ndarray,
+                      scaling: Scaling) -> ReferenceHistory:
+    """The references the controller's steps used, each from the first step of a run of
+    steps that used it; every reference from its stamp without ``reference_t``."""
+    setpoints = _setpoints(ref, scaling)
+    t_steps, idx = references_per_step(status, t_ref)
+    if len(idx) == 0:
+        return ReferenceHistory(np.asarray(t_ref, dtype=float), setpoints)
+    first = np.append(True, idx[1:] != idx[:-1])
+    return ReferenceHistory(t_steps[first], setpoints[idx[first]])
 
 
 def _columns(series, names: Sequence[str], topic: str) -> tuple[np.ndarray, np.ndarray]:
@@ -119,9 +174,10 @@ def arrays_from_series(series: Mapping[str, Any], scaling: Scaling,
     u_source: "cmd" (/lpre/valve_sections_cmd), "angles" (/lpre/valve_angles,
     converted to sections) or "auto" (cmd when recorded, else angles).
     """
-    if TOPIC_STATE not in series:
-        raise KpiError(f"the recording has no {TOPIC_STATE}")
-    t_x, x = _columns(series[TOPIC_STATE], STATE_NAMES, TOPIC_STATE)
+    state_topic = TOPIC_STATE_TRUE if TOPIC_STATE_TRUE in series else TOPIC_STATE
+    if state_topic not in series:
+        raise KpiError(f"the recording has no {TOPIC_STATE} (nor {TOPIC_STATE_TRUE})")
+    t_x, x = _columns(series[state_topic], STATE_NAMES, state_topic)
     if u_source == "auto":
         u_source = "cmd" if TOPIC_SECTIONS_CMD in series else "angles"
     if u_source == "cmd" and TOPIC_SECTIONS_CMD in series:
@@ -139,7 +195,9 @@ def arrays_from_series(series: Mapping[str, Any], scaling: Scaling,
     used: tuple[int, np.ndarray] | None = None
     if TOPIC_REFERENCE in series:
         t_ref, ref = _columns(series[TOPIC_REFERENCE], REFERENCE_NAMES, TOPIC_REFERENCE)
-        used = reference_in_force(series.get(TOPIC_CONTROLLER_STATUS), np.asarray(t_ref))
+        status = series.get(TOPIC_CONTROLLER_STATUS)
+        used = reference_in_force(status, np.asarray(t_ref))
+        in_force = _history_in_force(status, np.asarray(t_ref), ref, scaling)
         if used is None:  # no reference_t in the status: the last reference, as before
             reference = ref[-1]
             history = (np.asarray(t_ref), ref[:, _I_PCC].copy())
@@ -148,16 +206,18 @@ def arrays_from_series(series: Mapping[str, Any], scaling: Scaling,
             history = (np.asarray(t_ref)[used[1]], ref[used[1], _I_PCC].copy())
         setpoint, sp_topic = setpoint_from_reference(reference, scaling), TOPIC_REFERENCE
     elif TOPIC_SETPOINT in series:
-        _, sp = _columns(series[TOPIC_SETPOINT], SETPOINT_NAMES, TOPIC_SETPOINT)
+        t_sp, sp = _columns(series[TOPIC_SETPOINT], SETPOINT_NAMES, TOPIC_SETPOINT)
         setpoint, sp_topic = sp[-1], TOPIC_SETPOINT
+        in_force = ReferenceHistory(np.asarray(t_sp, dtype=float), sp)
     else:
         raise KpiError(f"the recording has neither {TOPIC_REFERENCE} nor {TOPIC_SETPOINT}")
-    source: dict[str, Any] = {"u_topic": u_topic, "setpoint_topic": sp_topic}
+    source: dict[str, Any] = {"state_topic": state_topic, "u_topic": u_topic,
+                              "setpoint_topic": sp_topic}
     if sp_topic == TOPIC_REFERENCE and used is not None:
         source["reference_t"] = float(t_ref[used[0]])  # the controller's, from its status
     return RunArrays(t_x_s=t_x, x=x, t_u_s=t_u, u=u, setpoint=setpoint, reference=reference,
-                     source=source,
-                     p_cc_r_history=history)
+                     source=source, p_cc_r_history=history, reference_history=in_force,
+                     events=tuple(events_from_series(series)))
 
 
 def load_run(path: pathlib.Path, scaling: Scaling, u_source: str = "auto",

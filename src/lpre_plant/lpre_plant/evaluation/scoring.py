@@ -12,7 +12,10 @@ the same way and against the same limits (`scoring_limits()`):
 * their sectional velocities are backward differences on the commands' own
   samples, 0 for the first (`command_rates`), held likewise and checked
   against the velocity limits unless check_rates is False;
-* `score_run` hands the aligned arrays to `lpre_plant.evaluation.kpis.compute_kpis`.
+* `score_run` hands the aligned arrays to `lpre_plant.evaluation.kpis.compute_kpis`;
+* `score_plateaus` scores a run whose reference moves (throttling) per plateau of
+  constant reference (`lpre_plant.evaluation.plateaus`), on the same aligned arrays
+  and limits; `plateaus_of` does it on a run `score_run` has aligned already.
 
 The limits are the nominal ones with the sectional-velocity bounds widened by
 RATE_TOLERANCE (1e-9 relative): a command that moves by exactly its largest
@@ -33,16 +36,27 @@ import numpy as np
 
 from lpre_plant.errors import KpiError
 from lpre_plant.evaluation.kpis import Kpis, KpiWindow, compute_kpis
+from lpre_plant.evaluation.plateaus import (
+    MIN_PLATEAU_S,
+    PlateauKpis,
+    ReferenceHistory,
+    ReferenceSegment,
+    plateau_kpis,
+    reference_segments,
+)
 from lpre_plant.model.limits import OperationalLimits, nominal_limits
 from lpre_plant.model.scaling import N_U, N_X, Scaling
 
 __all__ = [
     "RATE_TOLERANCE",
     "AlignedRun",
+    "PlateauScores",
     "ScoredRun",
     "align_commands",
     "command_rates",
     "hold",
+    "plateaus_of",
+    "score_plateaus",
     "score_run",
     "scoring_limits",
 ]
@@ -72,6 +86,21 @@ class ScoredRun:
     kpis: Kpis
     limits: OperationalLimits
     aligned: AlignedRun
+
+
+@dataclass(frozen=True)
+class PlateauScores:
+    """The segments of constant reference of a run's analysed window and the KPIs of
+    those long enough to be plateaus (`lpre_plant.evaluation.plateaus`)."""
+
+    segments: tuple[ReferenceSegment, ...]
+    plateaus: tuple[PlateauKpis, ...]
+    min_length_s: float
+
+    @property
+    def moving(self) -> bool:
+        """True when the run has more than one reference segment (a moving reference)."""
+        return len(self.segments) > 1
 
 
 def scoring_limits() -> OperationalLimits:
@@ -157,3 +186,46 @@ def score_run(
     kpis = compute_kpis(aligned.t_s, aligned.x, aligned.u, scaling, setpoint, limits=lim,
                         window=window, u_rate=aligned.u_rate)
     return ScoredRun(kpis=kpis, limits=lim, aligned=aligned)
+
+
+def plateaus_of(aligned: AlignedRun, t_ref_s, setpoints, scaling: Scaling, *,
+                limits: OperationalLimits | None = None, window: KpiWindow | None = None,
+                min_length_s: float = MIN_PLATEAU_S) -> PlateauScores:
+    """`score_plateaus` of a run aligned already (`ScoredRun.aligned`): the segments
+    within the analysed window [max(window.t_start_s, first sample), last sample]."""
+    win = KpiWindow() if window is None else window
+    lim = scoring_limits() if limits is None else limits
+    history = ReferenceHistory(np.asarray(t_ref_s, dtype=float),
+                               np.asarray(setpoints, dtype=float))
+    t = aligned.t_s
+    segments = reference_segments(history, max(win.t_start_s, float(t[0])), float(t[-1]))
+    plateaus = plateau_kpis(t, aligned.x, aligned.u, segments, scaling, limits=lim,
+                            window=win, u_rate=aligned.u_rate, min_length_s=min_length_s)
+    return PlateauScores(segments=segments, plateaus=plateaus, min_length_s=min_length_s)
+
+
+def score_plateaus(
+    t_x_s,
+    x,
+    t_u_s,
+    u,
+    t_ref_s,
+    setpoints,
+    scaling: Scaling,
+    *,
+    limits: OperationalLimits | None = None,
+    window: KpiWindow | None = None,
+    check_rates: bool = True,
+    min_length_s: float = MIN_PLATEAU_S,
+) -> PlateauScores:
+    """The run of `score_run` scored per plateau of constant reference.
+
+    t_ref_s (K,) and setpoints (K, 4), DESIGN.md order: the reference in force from
+    t_ref_s[k] on (for an in-process run, e.g. the control ticks and the setpoint each
+    tick tracked; consecutive equal setpoints are one segment). The commands are
+    aligned and the limits default as in `score_run`, so a plateau's limits are the
+    whole run's, restricted to its samples. Raises KpiError on unusable input.
+    """
+    aligned = align_commands(t_x_s, x, t_u_s, u, check_rates=check_rates)
+    return plateaus_of(aligned, t_ref_s, setpoints, scaling, limits=limits, window=window,
+                       min_length_s=min_length_s)
