@@ -19,13 +19,13 @@ from lpre_plant.model.run_config import RunConfig
 
 #: Static errors p_CC, MR_CC, MR_GG, MR_PI [%] at 3 s, as docs/controllers.md and
 #: docs/results.md give them (scripts/compare.py prints the same to 3 decimals).
-DOCUMENTED = {
-    ("pid", "nominal"): (0.004, 0.002, 0.001, 0.002),
-    ("pid", "minimum"): (0.013, 0.005, 0.004, 0.004),
-    ("pid", "maximum"): (0.002, 0.001, 0.004, 0.001),
-    ("lqr", "nominal"): (0.002, 0.003, 0.003, 0.004),
-    ("lqr", "minimum"): (0.003, 0.025, 0.041, 0.024),
-    ("lqr", "maximum"): (0.008, 0.013, 0.015, 0.011),
+DOCUMENTED = {  # with the bumpless hand-over at 1.5 s (docs/controllers.md)
+    ("pid", "nominal"): (0.003, 0.002, 0.001, 0.002),
+    ("pid", "minimum"): (0.019, 0.006, 0.004, 0.006),
+    ("pid", "maximum"): (0.002, 0.001, 0.003, 0.001),
+    ("lqr", "nominal"): (0.001, 0.003, 0.004, 0.003),
+    ("lqr", "minimum"): (0.015, 0.032, 0.041, 0.031),
+    ("lqr", "maximum"): (0.008, 0.013, 0.016, 0.010),
 }
 QUANTITIES = ("p_CC", "MR_CC", "MR_GG", "MR_PI")
 
