@@ -224,6 +224,10 @@ class MPCSettings(_FromDict):
     offset_free_max_shift: float = 1.0  # largest |du_s| per section: one nominal section
     offset_free_gate: float = 0.1  # correction starts when max |C_y dx| <= this (10 %) ...
     offset_free_gate_s: float = 0.1  # ... has held this long [s] (rounded to steps, >= 1)
+    # Operating-point model (robust_mpc.py; docs/controllers.md, "Far from the
+    # reference"). 0 (the default) keeps the reference's linearisation everywhere.
+    operating_point_gate: float = 0.0  # > 0: linearise at (x, u_prev) when max |C_y dx| > this
+    operating_point_step: float = 0.1  # ... again once u_prev moved this far (max section)
 
     def __post_init__(self) -> None:
         _set(self, "dt_s", _scalar("dt_s", self.dt_s, hi=1.0))
@@ -283,7 +287,10 @@ class MPCSettings(_FromDict):
         _set(self, "daqp_primal_tol", _scalar("daqp_primal_tol", self.daqp_primal_tol,
                                               hi=1e-3))
         _check_offset_free(self)
-
+        _set(self, "operating_point_gate", _scalar("operating_point_gate",
+                                                   self.operating_point_gate, lo_open=False))
+        _set(self, "operating_point_step", _scalar("operating_point_step",
+                                                   self.operating_point_step))
 
     @property
     def n_z(self) -> int:

@@ -48,6 +48,17 @@ lpre_controller:
       offset_free_max_shift: 1.0
       offset_free_gate: 0.1
       offset_free_gate_s: 0.1
+      # Far from the reference the MPC predicts with f_s linearised at the engine's
+      # operating point (robust_mpc.py; docs/controllers.md, "Far from the
+      # reference"): the 0.7 -> 1.2 throttle step of scenario mixture_band
+      # otherwise drove MR_CC to 27.7 (the gain of mdot_VCH on A_VCH is 0.77 at
+      # 0.7, 0.11 at 1.2). 20 %: twice the largest tracked error at the
+      # hand-over of the three operating points (10.4 % at 0.7, 4.8 % nominal,
+      # 3.0 % at 1.2), so their runs keep the reference's model throughout.
+      # Rebuilt after 0.1 (a tenth of the nominal section or of the tracked
+      # quantities; every step instead gave the same mixture-ratio extremes).
+      operating_point_gate: 0.2
+      operating_point_step: 0.1
     pid:
       dt_s: 0.01
       loop_gain: [1.0, 1.0, 1.0, 1.0]

@@ -165,6 +165,19 @@ class OffsetFreeEstimator:
         self._u_sent = None
         return self.target() if self.armed else TargetShift.zero()
 
+    def skip(self, x: np.ndarray) -> None:
+        """Take the measured state x without learning from it or counting it inside the gate.
+
+        For a step on which the controller did not use this estimator's model (the
+        operating-point model of robust_mpc.py, far from the reference): the
+        one-step error of the reference's model there is its nonlinearity, not the
+        mismatch d stands for, so d is kept and the gate count restarts; the next
+        `update` predicts from x and the command recorded after it.
+        """
+        self._inside = 0
+        self._x_prev = np.array(x, dtype=float)
+        self._u_sent = None
+
     def preview(self, x: np.ndarray) -> TargetShift:
         """The target `update(x)` would return now, changing nothing (a hand-over
         computes the first step's command before that step)."""

@@ -22,18 +22,40 @@ The DAQP path falls back to the
 IPOPT path when DAQP fails or its cutting planes do not meet the terminal
 ellipsoids within `max_cuts` rounds; a failure of the IPOPT path holds the
 previous command and says so in the status.
+
+Far from the reference (`operating_point_gate` > 0 and a tracked error
+max |C_y dx| above it) the reference's linearisation is not used: a throttle
+step from p_CC_r 0.7 to 1.2 re-linearises at 1.2 while the engine is still at
+0.7, where the gain of mdot_VCH on A_VCH is 0.11 against 0.77 at 0.7, and the
+MPC then predicted MR_CC near 5 while the plant's reached 27.7. f_s is then
+linearised at the operating point, the measured state and the command in
+force (x_o, u_o), and the exact affine term of that linearisation,
+
+    dx_{k+1} = A_o dx_k + B_o du_k + d_o,
+    d_o = (I - A_o)(x_o - x_r) - B_o (u_o - u_r) + Gamma_o f_s(x_o, u_o),
+
+enters as a known constant disturbance through the same target shift as the
+offset-free correction ((I - A_o) dx_s - B_o du_s = d_o, C_y dx_s = 0), so
+the prediction, the state rows and the terminal set use the engine's local
+gains while the cost still aims at the reference's tracked quantities. It is
+re-linearised once the command or the tracked quantities have moved by
+`operating_point_step` from where it was built; the integral state holds and
+the offset-free estimate does not learn on those steps (what they would
+integrate is the transient, not the offset near the reference). The status
+path is then prefixed "op+".
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from lpre_controller.errors import ControllerError
-from lpre_controller.linear import check_vector, linearise, setpoint_rows
+from lpre_controller.linear import LinearModel, check_vector, linearise, setpoint_rows, zoh
 from lpre_controller.mpc.constraints import input_limits, measured_violation, state_rows
 from lpre_controller.mpc.offset_free import OffsetFreeEstimator, TargetShift
 from lpre_controller.mpc.problem import MPCProblem, build_problem
@@ -43,7 +65,19 @@ from lpre_controller.mpc.solvers.ipopt_solver import ReferenceSolver
 from lpre_controller.protocol import ControllerStatus, StatusCode, split_reference
 from lpre_controller.settings import N_U, N_X, MPCSettings, SolverPath
 
-__all__ = ["MPCController", "build_mpc"]
+__all__ = ["MPCController", "OperatingPointModel", "build_mpc"]
+
+
+@dataclass(frozen=True)
+class OperatingPointModel:
+    """The MPC problem on f_s linearised at an operating point (x_o, u_o) away from the
+    reference, with the target shift that carries its affine term (module docstring)."""
+
+    problem: MPCProblem
+    fast: FastSolver
+    shift: TargetShift
+    x_o: np.ndarray
+    u_o: np.ndarray
 
 
 class MPCController:
@@ -69,6 +103,8 @@ class MPCController:
         self.last_solution: MPCSolution | None = None
         self._estimator: OffsetFreeEstimator | None = None
         self.last_target: TargetShift | None = None
+        self._c_y = np.zeros((4, N_X))  # tracked rows at the reference (set by reset)
+        self.operating_point: OperatingPointModel | None = None  # in use far from x_r
         self._paths: dict[SolverPath, Callable[[np.ndarray, np.ndarray, np.ndarray,
                                                 TargetShift | None], MPCSolution]] = {
             SolverPath.DAQP: self._solve_fast,
@@ -95,8 +131,10 @@ class MPCController:
         self._z = np.zeros(n_z) if z0 is None else check_vector("z0", z0, n_z)
         self.last_solution = None
         self.last_target = None
+        self.operating_point = None
+        c_y = setpoint_rows(self.model.scaling, lin.x_r)
+        self._c_y = c_y
         if self.settings.offset_free:
-            c_y = setpoint_rows(self.model.scaling, lin.x_r)
             old = self._estimator if keep_disturbance else None
             if old is None:
                 st = self.settings
@@ -178,12 +216,14 @@ class MPCController:
         return self._reference
 
     def _solve_fast(self, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray,
-                    shift: TargetShift | None = None) -> MPCSolution:
-        if self._fast is None:
+                    shift: TargetShift | None = None,
+                    op: OperatingPointModel | None = None) -> MPCSolution:
+        fast = self._fast if op is None else op.fast
+        if fast is None:
             raise ControllerError("MPC has no reference: call reset(x_r, u_r) first")
-        sol = self._fast.solve(dx0, z0, u_prev, shift)
+        sol = fast.solve(dx0, z0, u_prev, shift)
         if not sol.success:
-            ref = self._solve_reference(dx0, z0, u_prev, shift)
+            ref = self._solve_reference(dx0, z0, u_prev, shift, op)
             return MPCSolution(u=ref.u, slack=ref.slack, term_slack=ref.term_slack,
                                cost=ref.cost, iterations=sol.iterations + ref.iterations,
                                success=ref.success, accurate=ref.accurate,
@@ -192,9 +232,51 @@ class MPCController:
         return sol
 
     def _solve_reference(self, dx0: np.ndarray, z0: np.ndarray, u_prev: np.ndarray,
-                         shift: TargetShift | None = None) -> MPCSolution:
-        return self.reference_solver().solve(self._require_problem(), dx0, z0, u_prev,
-                                             shift)
+                         shift: TargetShift | None = None,
+                         op: OperatingPointModel | None = None) -> MPCSolution:
+        problem = self._require_problem() if op is None else op.problem
+        return self.reference_solver().solve(problem, dx0, z0, u_prev, shift)
+
+    def _operating_point_model(self, x: np.ndarray) -> OperatingPointModel | None:
+        """The operating-point model for this step, or None within the gate (module doc).
+
+        Built at (x, u_prev) when none is in use or the command or the tracked
+        quantities have moved by `operating_point_step` since it was built. If f_s
+        cannot be linearised or its problem built there (a section at zero, a
+        Riccati equation without a solution), the model in use is kept, or the
+        reference's is used when there is none.
+        """
+        st = self.settings
+        problem = self._require_problem()
+        c_y = self._c_y
+        if st.operating_point_gate <= 0.0 or float(
+                np.max(np.abs(c_y @ (x - problem.lin.x_r)))) <= st.operating_point_gate:
+            self.operating_point = None
+            return None
+        op = self.operating_point
+        if op is not None and max(float(np.max(np.abs(self._u_prev - op.u_o))),
+                                  float(np.max(np.abs(c_y @ (x - op.x_o))))
+                                  ) <= st.operating_point_step:
+            return op
+        ref = problem.lin
+        try:
+            at = linearise(self.model, x, self._u_prev, st.dt_s)
+            lin = LinearModel(x_r=ref.x_r, u_r=ref.u_r, a_c=at.a_c, b_c=at.b_c,
+                              a_d=at.a_d, b_d=at.b_d, dt_s=ref.dt_s, f_r=ref.f_r)
+            new_problem = build_problem(lin, st, self.rows, self.inputs, self.model.scaling)
+            # the affine term of the linearisation at (x, u_prev) in deviation variables
+            drift = zoh(at.a_c, at.f_r[:, None], st.dt_s)[1].ravel()
+            d_o = ((np.eye(N_X) - at.a_d) @ (x - ref.x_r) - at.b_d @ (self._u_prev - ref.u_r)
+                   + drift)
+            shift = OffsetFreeEstimator(
+                lin, c_y, st.offset_free_gain, st.offset_free_max_shift,
+                st.offset_free_gate, self.inputs.u_min, self.inputs.u_max).target(d_o)
+            op = OperatingPointModel(new_problem, FastSolver(new_problem), shift,
+                                     x.copy(), self._u_prev.copy())
+        except (ControllerError, np.linalg.LinAlgError, ValueError):
+            return self.operating_point
+        self.operating_point = op
+        return op
 
     def solve(self, x: Any, path: SolverPath | str | None = None, z0: Any | None = None,
               u_prev: Any | None = None, shift: TargetShift | None = None) -> MPCSolution:
@@ -221,9 +303,20 @@ class MPCController:
         problem = self._require_problem()
         xv = check_vector("x", x, N_X)
         dx0 = xv - problem.lin.x_r
-        shift = None if self._estimator is None else self._estimator.update(xv)
+        op = self._operating_point_model(xv)
+        if op is not None:
+            shift: TargetShift | None = op.shift
+            if self._estimator is not None:
+                self._estimator.skip(xv)
+        else:
+            shift = None if self._estimator is None else self._estimator.update(xv)
         dx_q = dx0 if shift is None else dx0 - shift.dx_s  # what the QP regulates
-        sol = self._paths[self.settings.solver](dx_q, self._z, self._u_prev, shift)
+        if op is None:
+            sol = self._paths[self.settings.solver](dx_q, self._z, self._u_prev, shift)
+        elif self.settings.solver == SolverPath.DAQP:
+            sol = self._solve_fast(dx_q, self._z, self._u_prev, shift, op)
+        else:
+            sol = self._solve_reference(dx_q, self._z, self._u_prev, shift, op)
         if sol.success:
             u = problem.lin.u_r + sol.first_move
             if shift is not None:
@@ -234,8 +327,9 @@ class MPCController:
             code = StatusCode.FAILED
         lo, hi = self.inputs.first_move_bounds(self._u_prev, self.settings.dt_s)
         u = np.clip(u, lo, hi)
-        self._z = self._z + self.settings.dt_s * np.asarray(self.settings.k_i_diag_1_s) \
-            * (problem.c_z @ dx_q)
+        if op is None:  # far from the reference the integral state holds (module doc)
+            self._z = self._z + self.settings.dt_s \
+                * np.asarray(self.settings.k_i_diag_1_s) * (problem.c_z @ dx_q)
         if self._estimator is not None:
             self._estimator.record_command(u)
         self.last_target = shift
@@ -247,7 +341,7 @@ class MPCController:
             status_text=sol.status_text, cost=sol.cost if sol.success else float("nan"),
             max_violation=measured_violation(self.rows, self.inputs, xv, u),
             slack=sol.total_slack if sol.success else 0.0, iterations=sol.iterations,
-            solver_path=sol.path,
+            solver_path=sol.path if op is None else f"op+{sol.path}",
         )
         return u, status
 
