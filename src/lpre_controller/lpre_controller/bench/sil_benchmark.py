@@ -5,7 +5,11 @@ recorder through the launcher (scripts/sil.py, given as a command), and the
 same run in process, and tabulates: launch-to-ready time, wall time of the
 1.5 s continuous phase, real-time factor, where the plant's time goes
 (integration, publishing, waiting for the graph), the CPU each node process
-spends in the phase and the controller's solve time.
+spends in the phase, the controller's step time as the graph's
+/lpre/controller_status reports it against the same figure in process, and the
+machine's load (a shared machine: the ratios within one call are what compare).
+Each graph run is followed by an in-process run, so both see the same moment of
+the machine.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from lpre_controller.bench.closed_loop import run_closed_loop
 from lpre_controller.bench.operating_points import NOMINAL_SETPOINT, RUN_END_S, RUN_START_S
 from lpre_controller.registry import build_controller
 
-__all__ = ["parse_plant_log", "process_cpu_s", "one_graph_run", "in_process_run",
+__all__ = ["parse_plant_log", "process_cpu_s", "step_times", "one_graph_run", "in_process_run",
            "sil_benchmark_rows"]
 
 STAMP = re.compile(r"^\[\w+\] \[(\d+\.\d+)\] \[lpre_plant\]: (.*)$")
@@ -65,6 +69,24 @@ def process_cpu_s(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def step_times(solve_ms: Sequence[float] | np.ndarray) -> tuple[float, float]:
+    """(median, 99th percentile) [ms] of the controller's step times."""
+    values = np.asarray(solve_ms, dtype=float)
+    return float(np.median(values)), float(np.percentile(values, 99))
+
+
+def _recorded_step_times(bag: Path) -> tuple[float, float] | None:
+    """The step times the controller published in the graph (/lpre/controller_status
+    as recorded), None when the run has no recording."""
+    from lpre_plant.graph.contract import TOPIC_CONTROLLER_STATUS
+    from lpre_plant.recording.reader import read_vectors
+
+    if not bag.exists():
+        return None
+    series = read_vectors(bag, topics=[TOPIC_CONTROLLER_STATUS])[TOPIC_CONTROLLER_STATUS]
+    return step_times(series.column("solve_time_ms"))
+
+
 def one_graph_run(launcher: Sequence[str], controller: str, out: Path,
                   cwd: Path) -> dict[str, float]:
     """One launcher run; also the CPU each node process spends from the plant's
@@ -99,33 +121,47 @@ def one_graph_run(launcher: Sequence[str], controller: str, out: Path,
         raise RuntimeError(f"sil.py failed:\n{text}")
     info = parse_plant_log(plant_log_path.read_text())
     info["launch_to_ready_s"] = info["ready_epoch"] - launch
+    steps = _recorded_step_times(out / "run.mcap")
+    if steps is not None:
+        info["step_median_ms"], info["step_p99_ms"] = steps
     for name, cpu in last.items():
         if name in at_ready:
             info[f"cpu_{name}_s"] = cpu - at_ready[name]
     return info
 
 
-def in_process_run(controller: str) -> tuple[float, float]:
-    """(wall time, total solve time) [s] of the same nominal run in process."""
+def in_process_run(controller: str) -> dict[str, float]:
+    """The same nominal run in process: its wall time and total solve time [s]
+    (``wall_s``, ``solve_s``) and its step time's median and p99 [ms]."""
     from lpre_preproc.equilibrium import build_preprocessor
 
     ref = build_preprocessor().solve(NOMINAL_SETPOINT)
     run = run_closed_loop(build_controller(controller), ref.x_r, ref.u_r)
-    solve = float(np.sum([s.solve_time_ms for s in run.status])) / 1e3
-    return run.wall_s, solve
+    solve_ms = [s.solve_time_ms for s in run.status]
+    median, p99 = step_times(solve_ms)
+    return {"wall_s": run.wall_s, "solve_s": float(np.sum(solve_ms)) / 1e3,
+            "step_median_ms": median, "step_p99_ms": p99}
 
 
 def sil_benchmark_rows(launcher: Sequence[str], controller: str, repeat: int,
                        cwd: Path) -> list[str]:
-    """The benchmark's markdown table: `repeat` graph runs (medians) and one in process."""
-    runs = []
+    """The benchmark's markdown table: `repeat` graph runs, each followed by the same run
+    in process (medians of each)."""
+    runs, ip_runs = [], []
+    load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeat):
             runs.append(one_graph_run(launcher, controller, Path(tmp) / f"run{i}", cwd))
-    ip_wall, ip_solve = in_process_run(controller)
+            ip_runs.append(in_process_run(controller))
+    load_after = os.getloadavg()
+    ip_wall = statistics.median(r["wall_s"] for r in ip_runs)
+    ip_solve = statistics.median(r["solve_s"] for r in ip_runs)
 
     def med(key: str) -> float:
         return statistics.median(r[key] for r in runs)
+
+    def spread(values: Sequence[float]) -> str:
+        return " / ".join(f"{v:.3f}" for v in values)
 
     sim = RUN_END_S - RUN_START_S
     head = f"{controller}, nominal, lockstep, recorder on (median of {repeat})"
@@ -144,8 +180,18 @@ def sil_benchmark_rows(launcher: Sequence[str], controller: str, repeat: int,
         key = f"cpu_{name}_s"
         if all(key in r for r in runs):
             rows.append(f"| CPU of the {name} process during the phase [s] | {med(key):.3f} |")
+    if all("step_median_ms" in r for r in runs):
+        rows.append(f"| controller step in the graph, median / p99 [ms] | "
+                    f"{med('step_median_ms'):.3f} / {med('step_p99_ms'):.3f} |")
     rows += [
+        f"| controller step in process, median / p99 [ms] | "
+        f"{statistics.median(r['step_median_ms'] for r in ip_runs):.3f} / "
+        f"{statistics.median(r['step_p99_ms'] for r in ip_runs):.3f} |",
         f"| in-process run, same case [s] | {ip_wall:.3f} |",
         f"| graph / in-process wall ratio | {med('wall_s') / ip_wall:.1f} |",
+        f"| each run: phase wall [s] | {spread([r['wall_s'] for r in runs])} |",
+        f"| each run: in process [s] | {spread([r['wall_s'] for r in ip_runs])} |",
+        f"| each run: launch to ready [s] | {spread([r['launch_to_ready_s'] for r in runs])} |",
+        f"| load average (1 min) before / after | {load_before[0]:.2f} / {load_after[0]:.2f} |",
     ]
     return rows

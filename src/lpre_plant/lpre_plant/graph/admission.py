@@ -144,15 +144,26 @@ _STATE_LO = np.array([-1.0 if n.startswith("omega") else
                       for n in itf.STATE_NAMES])
 
 
+_STATE_LO_T = tuple(_STATE_LO.tolist())
+_STATE_HI_T = (STATE_MAX,) * len(_STATE_LO_T)
+
+
+def _inside(v: np.ndarray, lo: tuple[float, ...], hi: tuple[float, ...]) -> bool:
+    """Every v[i] within [lo[i], hi[i]]: a few Python comparisons, where numpy's calls
+    on a vector this short cost more than the comparing (a message per tick)."""
+    return all(a <= x <= b for a, x, b in zip(lo, v.tolist(), hi, strict=True))
+
+
 def _states(v: np.ndarray) -> str | None:
-    if np.all(v >= _STATE_LO) and np.all(v <= STATE_MAX):
+    if v.shape == (len(_STATE_LO_T),) and _inside(v, _STATE_LO_T, _STATE_HI_T):
         return None
     return _within(itf.STATE_NAMES, v, _STATE_LO, STATE_MAX, "states")
 
 
 def _equilibrium_states(v: np.ndarray) -> str | None:
     """An equilibrium (a reference) runs: every state positive."""
-    if np.all(v > 0.0) and np.all(v <= STATE_MAX):
+    values = v.tolist()
+    if not values or (min(values) > 0.0 and max(values) <= STATE_MAX):
         return None
     return _within(itf.STATE_NAMES, v, np.nextafter(0.0, 1.0), STATE_MAX, "states")
 
@@ -161,13 +172,19 @@ _U_MAX = section_max()
 _U_LO, _U_HI = -SECTION_SLACK * _U_MAX, (1.0 + SECTION_SLACK) * _U_MAX
 _ALPHA_MAX = np.array([s.alpha_max_rad for s in VALVE_SPECS])
 _ALPHA_HI = _ALPHA_MAX * (1.0 + 1e-12)
+_U_LO_T, _U_HI_T = tuple(_U_LO.tolist()), tuple(_U_HI.tolist())
+_ALPHA_LO_T, _ALPHA_HI_T = (0.0,) * len(_ALPHA_HI), tuple(_ALPHA_HI.tolist())
 
 
 def _sections(v: np.ndarray) -> str | None:
+    if v.shape == (len(_U_LO_T),) and _inside(v, _U_LO_T, _U_HI_T):
+        return None
     return _within(itf.SECTION_NAMES, v, _U_LO, _U_HI, "sections")
 
 
 def _angles(v: np.ndarray) -> str | None:
+    if v.shape == (len(_ALPHA_HI_T),) and _inside(v, _ALPHA_LO_T, _ALPHA_HI_T):
+        return None
     return _within(itf.ANGLE_NAMES, v, 0.0, _ALPHA_HI, "the valve travel")
 
 

@@ -11,11 +11,12 @@ the key (a second graph on the same domain, a stray script) cannot make a code t
 
 from __future__ import annotations
 
-import hashlib
+import array
 import hmac
 import os
 import secrets
 import struct
+import sys
 from collections.abc import Mapping
 from typing import Any
 
@@ -77,13 +78,38 @@ def _field(text: str) -> bytes:
     return struct.pack("<I", len(raw)) + raw
 
 
+#: The signed bytes before the data, per (topic, owner, label): the same few texts come
+#: with every message of a topic, so they are encoded once (bounded: a flood of distinct
+#: labels only stops the caching).
+_PREFIXES: dict[tuple[str, str, str], bytes] = {}
+_PREFIXES_MAX = 256
+_LITTLE_ENDIAN = sys.byteorder == "little"
+
+
+def _prefix(topic: str, owner: str, label: str) -> bytes:
+    key = (topic, owner, label)
+    prefix = _PREFIXES.get(key)
+    if prefix is None:
+        prefix = _field(topic) + _field(owner) + _field(label)
+        if len(_PREFIXES) < _PREFIXES_MAX:
+            _PREFIXES[key] = prefix
+    return prefix
+
+
+def _data_bytes(data: object) -> bytes:
+    """The data as float64 little endian: a message's own array('d') as it is stored
+    where the machine is little endian, anything else through numpy."""
+    if _LITTLE_ENDIAN and type(data) is array.array and data.typecode == "d":
+        return data.tobytes()
+    return np.asarray(data, dtype="<f8").tobytes()
+
+
 def message_code(key: bytes, topic: str, owner: str, label: str, data: object) -> str:
     """The code (hex) of a vector message: HMAC-SHA256 with the run's key over the topic,
     the owner's node name, the first dim's label and the data as float64 little endian,
     each text length-prefixed so no two different messages share the signed bytes."""
-    body = np.asarray(data, dtype="<f8").tobytes()
-    signed = _field(topic) + _field(owner) + _field(label) + body
-    return hmac.new(key, signed, hashlib.sha256).digest()[:MAC_BYTES].hex()
+    signed = _prefix(topic, owner, label) + _data_bytes(data)
+    return hmac.digest(key, signed, "sha256")[:MAC_BYTES].hex()
 
 
 def mac_label(owner: str, code: str) -> str:
@@ -105,9 +131,9 @@ def sign(msg: Any, topic: str, owner: str, key: bytes) -> Any:
     """Attach `owner`'s code to a packed message (one extra dim) and return it."""
     from std_msgs.msg import MultiArrayDimension
 
-    code = message_code(key, topic, owner, msg.layout.dim[0].label, msg.data)
-    msg.layout.dim = [*msg.layout.dim,
-                      MultiArrayDimension(label=mac_label(owner, code), size=0, stride=0)]
+    dims = msg.layout.dim
+    code = message_code(key, topic, owner, dims[0].label, msg.data)
+    msg.layout.dim = [*dims, MultiArrayDimension(label=mac_label(owner, code), size=0, stride=0)]
     return msg
 
 
@@ -115,7 +141,7 @@ def verify(msg: Any, topic: str, owners: tuple[str, ...], key: bytes) -> str | N
     """None when `msg` carries a valid code of one of `owners` made with `key`; else the
     cause: "unsigned" (no code), "foreign" (a code in another node's name) or "bad code"
     (a code that does not check: another key, or a message changed after signing)."""
-    dims = list(msg.layout.dim)
+    dims = msg.layout.dim
     if len(dims) != 2:
         return "unsigned"
     parsed = parse_mac_label(dims[1].label)

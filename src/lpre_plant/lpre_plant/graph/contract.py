@@ -322,6 +322,29 @@ def _check_names(names: Sequence[str]) -> tuple[str, ...]:
     return names
 
 
+#: Name tuples already checked, with their label: the few vectors of the graph come with
+#: every message, so each is checked and spelt once (bounded: a flood of distinct name
+#: tuples only stops the caching).
+_CHECKED_NAMES: dict[tuple[str, ...], str] = {}
+_CHECKED_NAMES_MAX = 256
+
+
+def _names_and_label(names: Sequence[str]) -> tuple[tuple[str, ...], str]:
+    """`_check_names` and `label_for`, from the cache for a tuple checked before."""
+    if type(names) is tuple:
+        try:
+            label = _CHECKED_NAMES.get(names)
+        except TypeError:  # an unhashable element: _check_names says what is wrong
+            label = None
+        if label is not None:
+            return names, label
+    checked = _check_names(names)
+    label = label_for(checked)
+    if len(_CHECKED_NAMES) < _CHECKED_NAMES_MAX:
+        _CHECKED_NAMES[checked] = label
+    return checked, label
+
+
 def _non_finite(values: np.ndarray, names: tuple[str, ...]) -> str:
     bad = np.flatnonzero(~np.isfinite(values))
     return ", ".join(f"{names[i]}={float(values[i])!r}" for i in bad)
@@ -335,7 +358,7 @@ def pack(
     Raises MessageError when the number of values does not match the names or
     when ``t`` or a value is not finite, so nothing malformed is ever sent.
     """
-    names = _check_names(names)
+    names, label = _names_and_label(names)
     try:
         vector = np.asarray(values, dtype=np.float64)
         t = float(t)
@@ -348,14 +371,16 @@ def pack(
         )
     if not math.isfinite(t):
         raise MessageError(f"simulation time t must be finite, got {t!r}")
-    bad = _non_finite(vector, names)
-    if bad:
-        raise MessageError(f"refusing to pack non-finite values: {bad}")
-
     data = array.array("d", [t])
     data.frombytes(vector.tobytes())
+    # the sum of finite values is finite unless it overflows: only then, or with a NaN or
+    # an infinity among them, is each value looked at
+    if not math.isfinite(sum(data)):
+        bad = _non_finite(vector, names)
+        if bad:
+            raise MessageError(f"refusing to pack non-finite values: {bad}")
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=label_for(names), size=len(data), stride=len(data))]
+    msg.layout.dim = [MultiArrayDimension(label=label, size=len(data), stride=len(data))]
     msg.layout.data_offset = 0
     msg.data = data
     return msg
@@ -374,7 +399,27 @@ def unpack(
     stride 0: authentication.sign); whether the code checks is the subscriber's test
     (graph.admission), not unpack's.
     """
-    names = _check_names(names)
+    names, label = _names_and_label(names)
+    raw = getattr(msg, "data", None)
+    layout = getattr(msg, "layout", None)
+    # a well-formed message (every message of a run) is taken after the few comparisons
+    # below; anything else goes through the checks that say what is wrong
+    if (type(raw) is array.array and raw.typecode == "d" and len(raw) == 1 + len(names)
+            and layout is not None and layout.data_offset == 0):
+        dims = layout.dim
+        n = len(raw)
+        if (dims and dims[0].size == n and dims[0].stride == n and dims[0].label == label
+                and _dims_ok(dims) and math.isfinite(sum(raw))):
+            data = np.array(raw, dtype=np.float64)
+            return float(data[0]), data[1:]
+    return _unpack_checked(msg, names, topic)
+
+
+def _unpack_checked(
+    msg: Float64MultiArray, names: tuple[str, ...], topic: str | None
+) -> tuple[float, np.ndarray]:
+    """`unpack` of a message that is not plainly well formed: MessageError saying why,
+    or ``(t, vector)`` for one that is after all (a sum of finite values that overflows)."""
     expected = _describe(names, topic)
     where = f" on {topic}" if topic else ""
     layout = getattr(msg, "layout", None)

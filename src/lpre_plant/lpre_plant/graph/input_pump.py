@@ -49,8 +49,11 @@ class InputPump:
     two cores, that difference is the graph's real-time factor. So the
     subscriptions that carry ticks are waited on here, each wake takes all
     their queued messages at once, and the executor (timers, services,
-    the other subscriptions) is served every `service_period_s`. The handler
-    of a pumped subscription is its own callback, so a message taken by the
+    the other subscriptions) is served every `service_period_s`: 50 ms, since
+    one serving costs about 0.4 ms of CPU however little is due (an idle node
+    spends 19 ms of CPU a second at 20 ms, 7.5 at 50 ms) and nothing it serves
+    (the clock watchdog, readiness polls, parameter services) is per tick. The
+    handler of a pumped subscription is its own callback, so a message taken by the
     executor instead is handled the same way.
 
     The bare wait set is rclpy's own `_rclpy.WaitSet`, the way
@@ -58,7 +61,7 @@ class InputPump:
     """
 
     def __init__(self, node: Node, executor: SingleThreadedExecutor,
-                 topics: Collection[str] | None = None, service_period_s: float = 0.02,
+                 topics: Collection[str] | None = None, service_period_s: float = 0.05,
                  batch_s: float = 0.0) -> None:
         """Pump the node's subscriptions on `topics` (None: all of them), also
         those it creates later (they are picked up at the next spin).

@@ -10,12 +10,16 @@ and stop the same way.
 
 from __future__ import annotations
 
+import contextlib
 import fnmatch
+import gc
 import json
+import os
 import signal
 import sys
 import time
-from collections.abc import Callable, Collection, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
+from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
@@ -380,21 +384,25 @@ def run_node(name: str, make: Callable[[], NodeT], serve: Callable[[NodeT], int 
     destroyed and rclpy shut down. `signal_handlers` False: rclpy installs none
     (the node handles SIGINT and SIGTERM itself).
     """
+    _timeline(name, "imported")
     options = SignalHandlerOptions.ALL if signal_handlers else SignalHandlerOptions.NO
     rclpy.init(args=None if args is None else list(args), signal_handler_options=options)
     node = None
     code = EXIT_OK
     try:
         try:
-            node = make()
+            with _profiled(name, "make"):
+                node = make()
             check_parameters(node, args, getattr(node, "allowed_undeclared", None))
+            _timeline(name, "built")
         except BAD_PARAMETER_ERRORS as err:
             print(f"{name}: bad parameter: {_one_line(err)}", file=sys.stderr, flush=True)
             if node is not None:  # built, then refused by check_parameters: no report
                 node.destroy_node()
                 node = None
             return EXIT_BAD_PARAMETER
-        code = serve(node) or EXIT_OK
+        with _profiled(name, "serve"):
+            code = serve(node) or EXIT_OK
     except failures as err:
         print(f"{name}: error: {_one_line(err)}", file=sys.stderr, flush=True)
         code = EXIT_FAILED
@@ -419,6 +427,65 @@ def run_node(name: str, make: Callable[[], NodeT], serve: Callable[[NodeT], int 
         if _context_ok():
             rclpy.shutdown()
     return code
+
+
+#: Environment variable naming a folder: each node then profiles its build and its
+#: service (cProfile) into NAME.make.prof and NAME.serve.prof there, with the time its
+#: garbage collections took (NAME.PART.gc.json) (a diagnosis aid).
+PROFILE_DIR_ENV = "LPRE_PROFILE_DIR"
+#: Environment variable naming a folder: each node then appends when its process
+#: started, its imports were done and it was built to NAME.timeline.jsonl there.
+TIMELINE_DIR_ENV = "LPRE_TIMELINE_DIR"
+
+
+@contextlib.contextmanager
+def _profiled(name: str, part: str) -> Iterator[None]:
+    """cProfile the block into $LPRE_PROFILE_DIR/NAME.PART.prof when the variable is set."""
+    folder = os.environ.get(PROFILE_DIR_ENV)
+    if not folder:
+        yield
+        return
+    import cProfile
+
+    gc_s = [0.0, 0.0, 0.0]
+    gc_n = [0, 0, 0]
+    started = [0.0]
+
+    def on_gc(phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            started[0] = time.perf_counter()
+        else:
+            gc_s[info["generation"]] += time.perf_counter() - started[0]
+            gc_n[info["generation"]] += 1
+
+    gc.callbacks.append(on_gc)
+    profile = cProfile.Profile()
+    profile.enable()
+    try:
+        yield
+    finally:
+        profile.disable()
+        gc.callbacks.remove(on_gc)
+        os.makedirs(folder, exist_ok=True)
+        profile.dump_stats(os.path.join(folder, f"{name}.{part}.prof"))
+        with open(os.path.join(folder, f"{name}.{part}.gc.json"), "w", encoding="utf-8") as f:
+            json.dump({"seconds": gc_s, "collections": gc_n}, f)
+
+
+def _timeline(name: str, event: str) -> None:
+    """With LPRE_TIMELINE_DIR set: append ``{"event", "epoch_s", "process_start_s"}`` to
+    NAME.timeline.jsonl there (where a node's start-up time goes: imports, build)."""
+    folder = os.environ.get(TIMELINE_DIR_ENV)
+    if not folder:
+        return
+    fields = Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()
+    boot = next(float(line.split()[1]) for line in Path("/proc/stat").read_text().splitlines()
+                if line.startswith("btime"))
+    start = boot + int(fields[19]) / os.sysconf("SC_CLK_TCK")
+    os.makedirs(folder, exist_ok=True)
+    with open(os.path.join(folder, f"{name}.timeline.jsonl"), "a", encoding="utf-8") as f:
+        f.write(json.dumps({"event": event, "epoch_s": time.time(),
+                            "process_start_s": start}) + "\n")
 
 
 def _ignore_stop_signals() -> None:

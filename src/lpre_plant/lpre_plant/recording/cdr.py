@@ -167,6 +167,37 @@ def plausible_ns(t_s: float) -> int | None:
     return min(round(t_s * NS_PER_S), MAX_PLAUSIBLE_TIME_NS)
 
 
+_LE_U32 = struct.Struct("<I").unpack_from
+_LE_F64 = struct.Struct("<d").unpack_from
+
+
+def _vector_time_le(raw: bytes | memoryview) -> float | None:
+    """``data[0]`` of a little-endian plain-CDR Float64MultiArray, read by offsets (the
+    recorder's path: every message of a run); None for anything else (another byte
+    order, an empty vector, bytes that would not decode), which `_vector_fields` reads
+    and judges. Bounded like it: the data's whole extent must be in the bytes."""
+    size = len(raw)
+    if size < 12 or raw[0] != 0 or raw[1] != 1:
+        return None
+    count = _LE_U32(raw, 4)[0]
+    pos = 8
+    for _ in range(count):
+        if pos + 4 > size:
+            return None
+        pos += 4 + _LE_U32(raw, pos)[0]  # the label, length-prefixed
+        pos += -(pos - 4) % 4
+        pos += 8  # size, stride
+    pos += 4  # data_offset
+    if pos + 4 > size:
+        return None
+    n = _LE_U32(raw, pos)[0]
+    pos += 4
+    pos += -(pos - 4) % 8
+    if n == 0 or pos + 8 * n > size:
+        return None
+    return _LE_F64(raw, pos)[0]
+
+
 def message_stamp(msgtype: str, raw: bytes | memoryview) -> tuple[int | None, str]:
     """``(stamp [ns], "")`` of a serialized message, or ``(None, cause)`` (`STAMP_CAUSES`).
 
@@ -181,12 +212,17 @@ def message_stamp(msgtype: str, raw: bytes | memoryview) -> tuple[int | None, st
             return (ns, "") if 0 <= ns <= MAX_PLAUSIBLE_TIME_NS else (None, "out of span")
         if msgtype != VECTOR_TYPE:
             return None, "no time"
-        _, _, data = _vector_fields(raw, labels=False)
+        fast = _vector_time_le(raw)
+        if fast is None:
+            _, _, data = _vector_fields(raw, labels=False)
     except (MessageError, struct.error, ValueError, OverflowError):
         return None, "undecodable"
-    if data.size == 0:
+    if fast is not None:
+        t_s = fast
+    elif data.size == 0:
         return None, "no time"
-    t_s = float(data[0])
+    else:
+        t_s = float(data[0])
     if not math.isfinite(t_s):
         return None, "non-finite"
     stamp = plausible_ns(t_s)
