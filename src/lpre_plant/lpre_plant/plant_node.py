@@ -22,6 +22,7 @@ Run: python -m lpre_plant.plant_node [--ros-args -p seed:=3 ...]
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 
@@ -64,7 +65,16 @@ class PlantNode(Node):
         self.ready_timeout_s = float(self.declare_parameter("ready_timeout_s", 30.0).value)
         self.state_subscribers = int(self.declare_parameter("ready_state_subscribers", 1).value)
         self.realtime_factor = float(self.declare_parameter("realtime_factor", 1.0).value)
+        # a launcher that starts the plant with the others (its imports and start-up off the
+        # critical path) names a file it creates once the run may begin ("": no gate)
+        self.start_gate = str(self.declare_parameter("start_gate", "").value)
+        # after the graph is matched, this long for the readers to match back
+        self.settle_s = float(self.declare_parameter("settle_s", 1.0).value)
         self.extra = declare_extra_subscribers(self)
+        # /lpre/outputs: the recorder (extra) and, in lockstep throttling, the throttle node,
+        # which must hear every control instant from the first
+        self.outputs_subscribers = int(
+            self.declare_parameter("ready_outputs_subscribers", self.extra).value)
         # realtime: the actuator steps its servo on /lpre/state, so it is one more
         # listener there besides those ready_state_subscribers counts (controller, recorder)
         self.state_subscribers += 1 if self.mode == RunMode.REALTIME else 0
@@ -124,17 +134,23 @@ class PlantNode(Node):
         return True
 
     def wait_until_ready(self) -> bool:
-        """Wait until the controller (and the recorder, when counted) listen to
+        """Wait for the start gate (when one is named: no time limit, the launcher
+        supervises), then until the controller (and the recorder, when counted) listen to
         /lpre/state and the actuator publishes /lpre/valve_angles."""
+        if self.start_gate:
+            self._spin_until(lambda: os.path.exists(self.start_gate), float("inf"))
+            self.get_logger().info("start gate open")
         ok = self._spin_until(
             lambda: self.pub_state.get_subscription_count() >= self.state_subscribers
             and self.pub_clock.get_subscription_count() >= self.extra
-            and self.pub_outputs.get_subscription_count() >= self.extra
+            and self.pub_outputs.get_subscription_count() >= self.outputs_subscribers
             and (self.pub_true is None or self.pub_true.get_subscription_count() >= self.extra)
             and self.count_publishers(itf.TOPIC_ANGLES) >= 1
             and self.count_publishers(itf.TOPIC_SEQUENCE_EVENTS) >= 1, self.ready_timeout_s)
         if ok:
-            self._spin_until(lambda: False, 1.0)  # let discovery settle both ways
+            self.get_logger().info("graph matched")
+        if ok and self.settle_s > 0.0:
+            self._spin_until(lambda: False, self.settle_s)  # let discovery settle both ways
         return ok
 
     def publish_tick(self, t: float) -> None:

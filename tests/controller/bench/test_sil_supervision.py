@@ -121,4 +121,6 @@ def test_a_preprocessor_that_does_not_publish_is_named(ros_env, tmp_path, behavi
     assert message + str(out / "logs" / "preproc.log") in text, text
     assert time.monotonic() - t0 < 30.0
     _assert_all_gone(json.loads((out / "pids.json").read_text()))
-    assert "plant" not in json.loads((out / "pids.json").read_text())
+    # the plant starts with the others but behind its start gate: it never began the run
+    plant_log = out / "logs" / "plant.log"
+    assert not plant_log.exists() or "ready:" not in plant_log.read_text()

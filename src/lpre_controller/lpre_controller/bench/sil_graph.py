@@ -9,9 +9,11 @@ sequence needs its u_r); a refusal is one line and EXIT_REFUSED. Then every
 process runs on one ROS_DOMAIN_ID (the environment's, else a free one reserved
 for the run) with localhost-only discovery and the run's fresh key
 (`lpre_plant.graph.authentication.RUN_KEY_ENV`); the recorder, the
-preprocessor, the controller, the throttle node (if asked), the conversion and
-the actuator start first, the plant last, once the preprocessor has published
-its reference, the recorder has recorded it (and the throttle node is ready).
+preprocessor, the controller, the throttle node (if asked), the conversion, the
+actuator and the plant start together (the plant's imports and set-up off the
+critical path); the plant begins only when the launcher opens its start gate (a
+file), once the preprocessor has published its reference, the recorder has
+recorded it (and the throttle node and the live view are ready).
 
 Foreign publishers: the launcher's own node (`lpre_plant.graph.publishers.PublisherWatch`)
 lists the publishers of the contract's topics that are not the topic's owner before the
@@ -41,9 +43,11 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -93,6 +97,12 @@ EXIT_FAILED = 1
 #: Exit code of a refused input (a setpoint the preprocessor refuses, an unusable
 #: output folder), before anything on disk is touched and any process starts.
 EXIT_REFUSED = 2
+#: The plant's wait, once the graph is matched, before its first tick (its `settle_s`;
+#: alone it waits 1 s). Under the launcher every other node has been up and matched for
+#: seconds when the gate opens, so the plant's own matching is all that is left: both
+#: sides of a DDS match complete within milliseconds on loopback [est; 0.1 s ran without a
+#: stall in the measured runs]; 0.25 s keeps a margin for a loaded machine.
+PLANT_SETTLE_S = 0.25
 #: What the preprocessor node logs when it has published its reference.
 PREPROC_PUBLISHED = "reference published"
 
@@ -354,8 +364,17 @@ def _run_graph(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag: 
     them all; None for a completed run, else why it failed (RunStopped on a signal)."""
     t0 = time.monotonic()
     failure: str | None = None
+    gate_dir = tempfile.mkdtemp(prefix="lpre_gate_")
+    gate = Path(gate_dir) / "go"
     try:
         _start_nodes(graph, run, params, bag, signals)
+        # the plant imports and builds meanwhile; it begins once the gate file exists
+        graph.start("plant", ["-m", "lpre_plant.plant_node"],
+                    {**params, "ready_state_subscribers": 2 if run.record else 1,
+                     "ready_outputs_subscribers": (1 if run.record else 0)
+                     + (1 if run.throttle and not run.realtime else 0),
+                     "start_gate": str(gate), "settle_s": PLANT_SETTLE_S},
+                    sil_params_file())
         try:
             _wait_until_heard(graph, run, signals, t0)
         except RuntimeError as err:
@@ -363,15 +382,14 @@ def _run_graph(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag: 
         if failure is None:
             failure = foreign()
         if failure is None:
-            graph.start("plant", ["-m", "lpre_plant.plant_node"],
-                        {**params, "ready_state_subscribers": 2 if run.record else 1},
-                        sil_params_file())
+            gate.touch()
             failure = _watch(graph, run, signals, t0, foreign)
             if failure is None:
                 _say(f"run complete, {time.monotonic() - t0:.1f} s wall from launch")
     finally:
         codes = {name: p.poll() for name, p in graph.procs.items()}
         graph.stop_all()
+        shutil.rmtree(gate_dir, ignore_errors=True)
     return failure or _stop_failures(graph, codes)
 
 
