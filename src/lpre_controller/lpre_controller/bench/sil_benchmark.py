@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from lpre_controller.bench.closed_loop import run_closed_loop
-from lpre_controller.bench.operating_points import NOMINAL_SETPOINT, RUN_END_S, RUN_START_S
+from lpre_controller.bench.operating_points import NOMINAL_SETPOINT, RUN_END_S
 from lpre_controller.registry import build_controller
 
 __all__ = ["parse_plant_log", "process_cpu_s", "step_times", "one_graph_run", "in_process_run",
@@ -77,25 +77,65 @@ def step_times(solve_ms: Sequence[float] | np.ndarray) -> tuple[float, float]:
 
 def _recorded_step_times(bag: Path) -> tuple[float, float] | None:
     """The step times the controller published in the graph (/lpre/controller_status
-    as recorded), None when the run has no recording."""
-    from lpre_plant.graph.contract import TOPIC_CONTROLLER_STATUS
+    as recorded, the closed-loop steps: the sequencer solves nothing), None when the run
+    has no recording."""
+    from lpre_plant.graph.contract import TOPIC_CONTROLLER_STATUS, ControllerPhase
     from lpre_plant.recording.reader import read_vectors
 
     if not bag.exists():
         return None
     series = read_vectors(bag, topics=[TOPIC_CONTROLLER_STATUS])[TOPIC_CONTROLLER_STATUS]
-    return step_times(series.column("solve_time_ms"))
+    closed = series.column("phase") == float(ControllerPhase.CLOSED_LOOP)
+    return step_times(series.column("solve_time_ms")[closed])
+
+
+class _WatchEverything:
+    """A Foxglove WebSocket client (the protocol as the app speaks it) that subscribes to
+    every channel the live view advertises and reads every frame until the server goes:
+    the heaviest viewer a run can have."""
+
+    def __init__(self, url: str) -> None:
+        import threading
+
+        from websockets.sync.client import connect
+
+        self.ws = connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=10)
+        self.frames = 0
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self) -> None:
+        subscribed: set[int] = set()
+        try:
+            for frame in self.ws:
+                self.frames += 1
+                if isinstance(frame, str):
+                    doc = json.loads(frame)
+                    if doc.get("op") == "advertise":
+                        subs = [{"id": 1000 + c["id"], "channelId": c["id"]}
+                                for c in doc["channels"] if c["id"] not in subscribed]
+                        subscribed.update(c["id"] for c in doc["channels"])
+                        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+        except Exception:  # noqa: BLE001 - the server closing the connection ends the watch
+            return
+
+    def close(self) -> None:
+        self.ws.close()
+        self.thread.join(5.0)
 
 
 def one_graph_run(launcher: Sequence[str], controller: str, out: Path,
-                  cwd: Path) -> dict[str, float]:
-    """One launcher run; also the CPU each node process spends from the plant's
-    "ready" to the end of the continuous phase (sampled from /proc every 20 ms).
+                  cwd: Path, live_port: int | None = None) -> dict[str, float]:
+    """One launcher run of the whole start-up; also the CPU each node process spends from
+    the plant's "ready" to the end of the run (sampled from /proc every 20 ms). With
+    live_port the run is served live and watched on every channel (`_WatchEverything`).
     RuntimeError with the launcher's output when it fails."""
     launch = time.time()
+    live = [] if live_port is None else ["--live", str(live_port)]
     proc = subprocess.Popen([*launcher, "--controller", controller, "--point", "nominal",
-                             "--out", str(out), "--no-report"],
+                             "--out", str(out), "--no-report", *live],
                             cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    viewer = None
     at_ready: dict[str, float] = {}
     last: dict[str, float] = {}
     plant_log_path = out / "logs" / "plant.log"
@@ -106,6 +146,10 @@ def one_graph_run(launcher: Sequence[str], controller: str, out: Path,
         except json.JSONDecodeError:  # being written
             pids = {}
         log = plant_log_path.read_text() if plant_log_path.exists() else ""
+        if live_port is not None and viewer is None and "live_view" in pids:
+            live_log = out / "logs" / "live_view.log"
+            if live_log.exists() and '"event": "ready"' in live_log.read_text():
+                viewer = _WatchEverything(f"ws://127.0.0.1:{live_port}")
         if "done:" not in log:
             for name, pid in pids.items():
                 cpu = process_cpu_s(pid)
@@ -115,12 +159,16 @@ def one_graph_run(launcher: Sequence[str], controller: str, out: Path,
                     at_ready.setdefault(name, cpu)
                 last[name] = cpu
         time.sleep(0.02)
+    if viewer is not None:
+        viewer.close()
     assert proc.stdout is not None  # started with stdout=PIPE
     text = proc.stdout.read()
     if proc.returncode != 0:
         raise RuntimeError(f"sil.py failed:\n{text}")
     info = parse_plant_log(plant_log_path.read_text())
     info["launch_to_ready_s"] = info["ready_epoch"] - launch
+    if viewer is not None:
+        info["viewer_frames"] = float(viewer.frames)
     steps = _recorded_step_times(out / "run.mcap")
     if steps is not None:
         info["step_median_ms"], info["step_p99_ms"] = steps
@@ -131,28 +179,43 @@ def one_graph_run(launcher: Sequence[str], controller: str, out: Path,
 
 
 def in_process_run(controller: str) -> dict[str, float]:
-    """The same nominal run in process: its wall time and total solve time [s]
-    (``wall_s``, ``solve_s``) and its step time's median and p99 [ms]."""
+    """The same nominal run in process, the whole start-up from t = 0 towards the
+    setpoint's u_r as the graph's: its wall time and total solve time [s] (``wall_s``,
+    ``solve_s``) and its closed-loop step time's median and p99 [ms]."""
+    from lpre_plant.model.run_config import RunConfig
     from lpre_preproc.equilibrium import build_preprocessor
 
     ref = build_preprocessor().solve(NOMINAL_SETPOINT)
-    run = run_closed_loop(build_controller(controller), ref.x_r, ref.u_r)
-    solve_ms = [s.solve_time_ms for s in run.status]
+    config = RunConfig(t_start_s=0.0, start_sections=tuple(float(v) for v in ref.u_r))
+    run = run_closed_loop(build_controller(controller), ref.x_r, ref.u_r, config)
+    solve_ms = [s.solve_time_ms for s in run.closed_loop_status]
     median, p99 = step_times(solve_ms)
     return {"wall_s": run.wall_s, "solve_s": float(np.sum(solve_ms)) / 1e3,
             "step_median_ms": median, "step_p99_ms": p99}
 
 
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
 def sil_benchmark_rows(launcher: Sequence[str], controller: str, repeat: int,
-                       cwd: Path) -> list[str]:
+                       cwd: Path, live: bool = False) -> list[str]:
     """The benchmark's markdown table: `repeat` graph runs, each followed by the same run
-    in process (medians of each)."""
-    runs, ip_runs = [], []
+    in process (medians of each); with `live`, each also followed by the same graph run
+    served live to a viewer that watches every channel."""
+    runs, ip_runs, live_runs = [], [], []
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeat):
             runs.append(one_graph_run(launcher, controller, Path(tmp) / f"run{i}", cwd))
             ip_runs.append(in_process_run(controller))
+            if live:
+                live_runs.append(one_graph_run(launcher, controller, Path(tmp) / f"live{i}",
+                                               cwd, live_port=_free_port()))
     load_after = os.getloadavg()
     ip_wall = statistics.median(r["wall_s"] for r in ip_runs)
     ip_solve = statistics.median(r["solve_s"] for r in ip_runs)
@@ -163,13 +226,13 @@ def sil_benchmark_rows(launcher: Sequence[str], controller: str, repeat: int,
     def spread(values: Sequence[float]) -> str:
         return " / ".join(f"{v:.3f}" for v in values)
 
-    sim = RUN_END_S - RUN_START_S
-    head = f"{controller}, nominal, lockstep, recorder on (median of {repeat})"
+    sim = RUN_END_S
+    head = f"{controller}, nominal, 0 to 3 s, lockstep, recorder on (median of {repeat})"
     rows = [
         f"| {head} | value |",
         "|---|---|",
         f"| launch to ready [s] | {med('launch_to_ready_s'):.2f} |",
-        f"| wall time of the 1.5 s continuous phase [s] | {med('wall_s'):.3f} |",
+        f"| wall time of the 3 s run [s] | {med('wall_s'):.3f} |",
         f"| real-time factor | {sim / med('wall_s'):.2f} |",
         f"| plant integration [s] | {med('integration_s'):.3f} |",
         f"| plant publishing /clock, state, outputs [s] | {med('publishing_s'):.3f} |",
@@ -194,4 +257,13 @@ def sil_benchmark_rows(launcher: Sequence[str], controller: str, repeat: int,
         f"| each run: launch to ready [s] | {spread([r['launch_to_ready_s'] for r in runs])} |",
         f"| load average (1 min) before / after | {load_before[0]:.2f} / {load_after[0]:.2f} |",
     ]
+    if live_runs:
+        live_wall = statistics.median(r["wall_s"] for r in live_runs)
+        rows += [
+            f"| with --live, a viewer on every channel: wall of the run [s] | {live_wall:.3f} |",
+            f"| with --live / without, same call | {live_wall / med('wall_s'):.2f} |",
+            f"| each run with --live [s] | {spread([r['wall_s'] for r in live_runs])} |",
+            f"| frames the viewer got (median) | "
+            f"{statistics.median(r.get('viewer_frames', 0.0) for r in live_runs):.0f} |",
+        ]
     return rows

@@ -247,7 +247,7 @@ def _graph_environment(domain: int) -> dict[str, str]:
 
 
 def _start_nodes(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag: Path,
-                 signals: StopSignals) -> None:
+                 signals: StopSignals, live_gate: Path) -> None:
     """Every process but the plant, in the order the graph's discovery needs."""
     sil_params = sil_params_file()
     starts: list[tuple[str, list[str], dict[str, Any], Path | None]] = []
@@ -257,7 +257,12 @@ def _start_nodes(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag
                    {"setpoint": list(run.setpoint)}, None))
     if run.live_port is not None:
         starts.append(("live_view", ["-m", "lpre_plant.recording.live_view_node"],
-                       {"port": run.live_port, "mode": run.mode}, None))
+                       {"port": run.live_port, "mode": run.mode,
+                        "start_gate": str(live_gate),
+                        # the named JSON channels cost the view a JSON encoding per message:
+                        # in lockstep that CPU is taken from the run (the layout reads
+                        # data[i], which the raw channels carry)
+                        "named": run.realtime}, None))
     starts.append(("controller", ["-m", "lpre_controller.controller_node"],
                    {**params, "controller": run.controller, "estimator": run.estimator,
                     # lockstep throttling: each closed-loop step waits for its reference
@@ -311,6 +316,22 @@ def _wait_until_heard(graph: GraphProcesses, run: SilRun, signals: StopSignals,
     if run.live_port is not None:
         _say(f"live view: {_live_url(graph.log_path('live_view'))} (Foxglove: open a "
              "connection, Foxglove WebSocket; layout docs/foxglove/lpre_layout.json)")
+
+
+def _open_live_gate(graph: GraphProcesses, run: SilRun, signals: StopSignals, t0: float,
+                    live_gate: Path) -> str | None:
+    """The live view may subscribe once the plant has logged "ready:": every wait that
+    counts subscriptions is over by then. None, or why the run failed meanwhile."""
+    left = max(0.0, run.timeout_s - (time.monotonic() - t0))
+    try:
+        graph.wait_for_log("plant", "ready:", left, check=signals.check)
+    except LogWaitTimeout:
+        return f"the plant did not get ready within {run.timeout_s:g} s; see " \
+               f"{graph.log_path('plant')}"
+    except RuntimeError as err:
+        return str(err)
+    live_gate.touch()
+    return None
 
 
 def _live_url(log: Path) -> str:
@@ -367,7 +388,7 @@ def _run_graph(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag: 
     gate_dir = tempfile.mkdtemp(prefix="lpre_gate_")
     gate = Path(gate_dir) / "go"
     try:
-        _start_nodes(graph, run, params, bag, signals)
+        _start_nodes(graph, run, params, bag, signals, Path(gate_dir) / "live")
         # the plant imports and builds meanwhile; it begins once the gate file exists
         graph.start("plant", ["-m", "lpre_plant.plant_node"],
                     {**params, "ready_state_subscribers": 2 if run.record else 1,
@@ -383,7 +404,10 @@ def _run_graph(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag: 
             failure = foreign()
         if failure is None:
             gate.touch()
-            failure = _watch(graph, run, signals, t0, foreign)
+            if run.live_port is not None:
+                failure = _open_live_gate(graph, run, signals, t0, Path(gate_dir) / "live")
+            if failure is None:
+                failure = _watch(graph, run, signals, t0, foreign)
             if failure is None:
                 _say(f"run complete, {time.monotonic() - t0:.1f} s wall from launch")
     finally:

@@ -33,6 +33,7 @@ counts) at the end.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -90,6 +91,10 @@ class LiveViewNode(Node):
         allow = self.declare_parameter("allow_remote", LiveViewSettings.allow_remote).value
         topics = self.declare_parameter("topics", list(DEFAULT_TOPICS)).value
         named = self.declare_parameter("named", LiveViewSettings.named).value
+        # a file that exists once the graph runs ("": none): the graph's nodes wait for
+        # their listeners by counting subscriptions, so the view subscribes to nothing
+        # until then (a viewer's subscription must not stand in for a node's)
+        self.start_gate = str(self.declare_parameter("start_gate", "").value)
         declare_run_mode(self)
         if not isinstance(allow, bool):
             raise ParameterError(f"parameter allow_remote must be a bool, got {allow!r}")
@@ -100,7 +105,9 @@ class LiveViewNode(Node):
         refuse_parameter_changes(self, "live view parameters are fixed while it serves")
 
     def reconcile(self) -> None:
-        """Subscribe to each topic a client has started to watch."""
+        """Subscribe to each topic a client has started to watch (once the gate is open)."""
+        if self.start_gate and not os.path.exists(self.start_gate):
+            return
         for topic in sorted(self.view.wanted() - set(self.subscribed)):
             msg_class = Clock if msgtype_for(topic) == CLOCK_TYPE else Float64MultiArray
             self.subscribed[topic] = self.create_subscription(
