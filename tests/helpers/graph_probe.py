@@ -25,7 +25,8 @@ from lpre_plant.graph.node_support import (
 )
 
 TOPICS = (itf.TOPIC_STATE, itf.TOPIC_SECTIONS_CMD, itf.TOPIC_ANGLES, itf.TOPIC_ANGLES_CMD,
-          itf.TOPIC_CONTROLLER_STATUS, itf.TOPIC_OUTPUTS, itf.TOPIC_SEQUENCE_EVENTS)
+          itf.TOPIC_CONTROLLER_STATUS, itf.TOPIC_OUTPUTS, itf.TOPIC_SEQUENCE_EVENTS,
+          itf.TOPIC_STATE_TRUE)
 
 
 def main() -> None:

@@ -27,6 +27,14 @@ pytestmark = pytest.mark.ros
 RUNS = {-1: dict(t_start_s=1.5, t_end_s=1.62),
         5: dict(t_start_s=0.0, t_end_s=0.62, handover_s=0.5,
                 start_sections=(0.9, 0.95, 0.9, 0.95, 0.9))}
+# Seed 7: a dispersed engine, a LOX pump head loss ramping in from 1.53 s and a VGO servo
+# slowed from 1.55 s, bench-class sensor noise plus a p_CC bias and a 3-tick delay
+# (faults and sensors reach every node as the same JSON, as from a scenario file).
+FAULTS = [{"kind": "pump_head_loss", "pump": "O", "t_s": 1.53, "magnitude": 0.05,
+           "ramp_s": 0.02},
+          {"kind": "servo_degraded", "valve": "VGO", "t_s": 1.55, "bandwidth_factor": 0.5,
+           "rate_factor": 0.5}]
+SENSORS = {"preset": "bench_class", "seed": 4, "bias": {"p_CC": 0.01}, "delay_ticks": 3}
 
 
 def params(**kw) -> list[str]:
@@ -108,6 +116,42 @@ def test_lockstep_graph_equals_in_process_run(ros_processes, ros_env, tmp_path, 
     assert wait_exit(plant, 120) == 0, plant.transcript()
     assert wait_exit(probe, 10) == 0
     check_equal(probe_out, in_process_runs[-1])
+
+
+@pytest.mark.slow
+def test_the_graph_equals_the_in_process_run_with_faults_and_noisy_sensors(
+        ros_processes, ros_env, tmp_path):
+    from lpre_plant.model.faults import Faults
+    from lpre_plant.model.sensors import SensorSpec
+
+    faults, sensors = Faults.from_mapping(FAULTS), SensorSpec.from_mapping(SENSORS)
+    config = RunConfig(seed=7, t_start_s=1.5, t_end_s=1.62, faults=faults, sensors=sensors)
+    run = run_closed_loop(build_controller("mpc"), np.ones(12), np.ones(5), config)
+    assert np.max(np.abs(run.y - run.x)) > 1e-3  # the controller saw a measurement
+    probe_out = tmp_path / "probe.json"
+    probe = ros_processes([HELPERS / "graph_probe.py", probe_out, "--reference",
+                           *["1.0"] * 17], ros_env)
+    probe.wait_for_line(lambda s: "probe ready" in s, 30)
+    quoted = {"faults": "'" + json.dumps(FAULTS) + "'",
+              "sensors": "'" + json.dumps(SENSORS) + "'"}
+    run_params = dict(seed=7, t_start_s=1.5, t_end_s=1.62, **quoted)
+    ros_processes(["-m", "lpre_controller.controller_node", *params(
+        controller="mpc", extra_subscribers=1, **run_params)], ros_env)
+    ros_processes(["-m", "lpre_plant.conversion_node",
+                   *params(extra_subscribers=1, t_start_s=1.5)], ros_env)
+    ros_processes(["-m", "lpre_plant.actuator_node",
+                   *params(extra_subscribers=1, **run_params)], ros_env)
+    plant = ros_processes(["-m", "lpre_plant.plant_node",
+                           *params(ready_state_subscribers=2, **run_params)], ros_env)
+    assert wait_exit(plant, 120) == 0, plant.transcript()
+    assert wait_exit(probe, 10) == 0
+    got = json.loads(probe_out.read_text())
+    measured, true = np.array(got["/lpre/state"]), np.array(got["/lpre/state_true"])
+    assert np.allclose(true[:, 0], run.t, atol=1e-12, rtol=0)
+    assert np.max(np.abs(true[:, 1:] - run.x)) < 1e-9  # the engine, faults and all
+    assert np.max(np.abs(measured[:, 1:] - run.y)) < 1e-9  # the same noise, bias, delay
+    cmd = np.array(got["/lpre/valve_sections_cmd"])
+    assert np.max(np.abs(cmd[:-1, 1:] - run.u_cmd)) < 1e-9
 
 
 @pytest.mark.slow
