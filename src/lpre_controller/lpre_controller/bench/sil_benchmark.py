@@ -98,8 +98,9 @@ class _WatchEverything:
         import threading
 
         from websockets.sync.client import connect
+        from websockets.typing import Subprotocol
 
-        self.ws = connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=10)
+        self.ws = connect(url, subprotocols=[Subprotocol("foxglove.sdk.v1")], open_timeout=10)
         self.frames = 0
         self.thread = threading.Thread(target=self._serve, daemon=True)
         self.thread.start()
