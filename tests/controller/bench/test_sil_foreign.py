@@ -23,8 +23,8 @@ ROOT = HELPERS.parent.parent
 def _sil(env: dict[str, str], out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, str(ROOT / "scripts" / "sil.py"), "--controller",
                            "lqr", "--from", "1.5", "--t-end", "1.7", "--timeout", "60",
-                           "--out", str(out), *extra], env=env, cwd=ROOT, capture_output=True, text=True,
-                          timeout=120)
+                           "--out", str(out), *extra], env=env, cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
 
 
 def _kpi_values(out: Path) -> dict:
