@@ -3,13 +3,19 @@
 
     scripts/campaign.py -n 100 --controller mpc --out runs/campaign_mpc
     scripts/campaign.py -n 100 --controller mpc --out DIR --scheduler tcp://10.0.0.5:8786
+    scripts/campaign.py -n 100 --controller pid --scenario fast_throttle_up --out DIR
+    scripts/campaign.py --list-scenarios
 
 Run i uses seed seed0 + i: `lpre_plant.model.start_sequence.draw_dispersion(seed)`
 perturbs the sequence timing, the starter and plant parameters, so each run
-starts the continuous phase from its own state on its own plant. Every run is
+starts the continuous phase from its own state on its own plant; with
+--scenario NAME the runs are that library scenario (faults, sensors, hand-over,
+window, throttle profile; lpre_controller.bench.scenario) with seed seed0 + i
+in place of its own. Every run is
 an in-process closed loop (`lpre_controller.bench.campaign.run_one`), several at
 once: a local process pool by default (--workers, default all cores), or the
-Dask cluster whose scheduler is --scheduler. Writes DIR/summary.json (with
+Dask cluster whose scheduler is --scheduler (--executor dask without one: a
+local Dask cluster of --workers processes). Writes DIR/summary.json (with
 `constraint_hold_rate`, the share of runs holding every constraint from
 1.9 s to the end), DIR/runs.json (every run's KPIs), DIR/histograms.png and
 DIR/envelope.png, and prints the scripts/sil.py command that re-runs each of
@@ -25,14 +31,16 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from lpre_controller.bench.campaign import START_MODES, RunResult
+from lpre_controller.bench.campaign import START_MODES
 from lpre_controller.bench.campaign_report import (
     CampaignRequest,
+    RunProgress,
     format_summary,
     run_campaign_report,
 )
 from lpre_controller.bench.operating_points import NOMINAL_SETPOINT, RUN_END_S, RUN_START_S
-from lpre_controller.errors import ControllerError
+from lpre_controller.bench.scenario import list_scenarios
+from lpre_controller.errors import ControllerError, ScenarioError
 from lpre_plant.cli.arg_types import (
     INT64_MAX,
     ArgumentParser,
@@ -50,9 +58,18 @@ CONTROLLERS = ("mpc", "pid", "lqr", "ol")
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap = ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("-n", type=positive_int, required=True, help="number of runs")
-    ap.add_argument("--controller", choices=CONTROLLERS, required=True)
-    ap.add_argument("--out", type=output_folder, required=True, help="output folder")
+    ap.add_argument("-n", type=positive_int, default=None, help="number of runs")
+    ap.add_argument("--controller", choices=CONTROLLERS, default=None)
+    ap.add_argument("--out", type=output_folder, default=None, help="output folder")
+    ap.add_argument("--scenario", default=None, metavar="NAME|FILE.yaml",
+                    help="run this scenario (library name or file) instead of --setpoint")
+    ap.add_argument("--list-scenarios", action="store_true",
+                    help="list the library's scenarios and exit")
+    ap.add_argument("--estimator", choices=("none", "kalman"), default="none",
+                    help="feed the controller the measurement or a Kalman estimate")
+    ap.add_argument("--executor", choices=("process", "dask", "serial"), default=None,
+                    help="where the runs execute (default: process; dask without "
+                         "--scheduler starts a local cluster of --workers processes)")
     ap.add_argument("--scheduler", default=None,
                     help="Dask scheduler address (tcp://host:port); default: local processes")
     ap.add_argument("--local-cluster", type=positive_int, default=None, metavar="K",
@@ -73,6 +90,18 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     args = ap.parse_args(argv)
+    if args.list_scenarios:
+        return args
+    for flag, value in (("-n", args.n), ("--controller", args.controller),
+                        ("--out", args.out)):
+        if value is None:
+            ap.error(f"the following argument is required: {flag}")
+    if args.executor == "serial":
+        args.serial = True
+    elif args.executor == "dask" and not args.scheduler and args.local_cluster is None:
+        args.local_cluster = args.workers or 2
+    elif args.executor == "process" and (args.scheduler or args.local_cluster):
+        ap.error("--executor process excludes --scheduler and --local-cluster")
     if args.n < 1:
         ap.error(f"-n must be at least 1, got {args.n}")
     if args.workers is not None and args.workers < 1:
@@ -91,49 +120,31 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     return args
 
 
-class _Progress:
-    """A tqdm bar of the runs (counting those not holding), or nothing."""
-
-    def __init__(self, enabled: bool, label: str) -> None:
-        self.enabled, self.label, self.bar, self.n_bad = enabled, label, None, 0
-
-    def start(self, total: int) -> None:
-        if self.enabled:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, desc=self.label, unit="run", file=sys.stderr,
-                            dynamic_ncols=True)
-
-    def update(self, r: RunResult) -> None:
-        self.n_bad += 0 if r.holds else 1
-        if self.bar is not None:
-            self.bar.update(1)
-            self.bar.set_postfix(not_holding=self.n_bad, refresh=False)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
+    if args.list_scenarios:
+        for name, description in list_scenarios():
+            print(f"{name}: {description}")
+        return 0
     request = CampaignRequest(
         controller=args.controller, n=args.n, seed0=args.seed0, setpoint=tuple(args.setpoint),
         t_end_s=args.t_end, start=args.start, serial=args.serial, workers=args.workers,
         scheduler=args.scheduler, scheduler_timeout_s=args.scheduler_timeout,
         local_cluster=args.local_cluster, worst=args.worst, plots=not args.no_plots,
+        scenario=args.scenario, estimator=args.estimator,
         command="scripts/campaign.py " + " ".join(sys.argv[1:] if argv is None else argv))
-    progress = _Progress(not args.no_progress, f"{args.controller} campaign")
+    label = f"{args.controller} campaign" + (f" ({args.scenario})" if args.scenario else "")
+    progress = RunProgress(not args.no_progress, label)
     try:
         outcome = run_campaign_report(request, args.out, on_start=progress.start,
                                       on_result=progress.update)
-    except (ControllerError, OutputFolderError) as err:
+    except (ControllerError, ScenarioError, OutputFolderError) as err:
         print(f"campaign.py: {err}", file=sys.stderr)
         return 2
     finally:
         progress.close()
     print(format_summary(outcome.summary))
-    if args.t_end != RUN_END_S:
+    if args.t_end != RUN_END_S and args.scenario is None:
         print(f"note: runs end at {args.t_end:g} s; scripts/sil.py always runs to "
               f"{RUN_END_S:g} s")
     for r in outcome.results:

@@ -73,3 +73,32 @@ def test_tuning_file_lists_have_one_type_each():
     assert any(p.endswith("/q_diag") for p, _ in found)
     for path, values in found:
         assert len({type(v) for v in values}) == 1, f"{path} mixes types: {values}"
+
+
+def test_the_estimator_switch_wraps_the_controller_with_the_sensors_sigmas():
+    from lpre_controller.estimation import EstimatingController, SteadyStateKalman
+    from lpre_plant.model.sensors import SensorSpec
+
+    assert not isinstance(build_controller("lqr"), EstimatingController)
+    noisy = SensorSpec.bench_class()
+    ctrl = build_controller("lqr", estimator="kalman", sensors=noisy)
+    assert isinstance(ctrl, EstimatingController)
+    ctrl.reset(np.ones(12), np.ones(5), np.ones(5))
+    est = ctrl.estimator
+    assert isinstance(est, SteadyStateKalman)
+    # noisier sensors, smaller gain on the measurement: the filter took R from the spec
+    ideal = build_controller("lqr", estimator="kalman")
+    ideal.reset(np.ones(12), np.ones(5), np.ones(5))
+    assert np.all(np.diag(est.gain)[:12] < np.diag(ideal.estimator.gain)[:12])
+    u, _ = ctrl.step(np.ones(12), 1.5)
+    assert np.allclose(u, 1.0, atol=1e-6)
+
+
+@pytest.mark.parametrize(("kw", "match"), [
+    ({"estimator": "ekf"}, "estimator: expected 'none' or 'kalman'"),
+    ({"estimator": "kalman", "sensors": {"preset": "bench_class"}}, "sensors: expected a "
+     "SensorSpec"),
+])
+def test_a_bad_estimator_or_sensors_is_refused(kw, match):
+    with pytest.raises(ControllerError, match=match):
+        build_controller("pid", **kw)

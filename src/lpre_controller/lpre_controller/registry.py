@@ -1,10 +1,13 @@
 """The controllers by name: a registry keyed by an enum, not an if-chain.
 
-`build_controller(kind, settings=None)` returns a ready controller (MPC, PID,
-LQR or open loop) on the simplified model f_s of the nominal engine, tuned
-by the package's config/controller.yaml (the same file the controller node
-loads with --params-file); the node, the in-process runner and the scripts
-all build controllers here.
+`build_controller(kind, values=None, *, estimator="none", sensors=None)`
+returns a ready controller (MPC, PID, LQR or open loop) on the simplified
+model f_s of the nominal engine, tuned by the package's config/controller.yaml
+(the same file the controller node loads with --params-file); the node, the
+in-process runner and the scripts all build controllers here. With estimator
+"kalman" the controller is fed a steady-state Kalman estimate instead of the
+measurement (`estimation.with_estimator`), its measurement noise the sigmas
+of the run's sensors (`lpre_plant.model.sensors.SensorSpec`; ideal when None).
 """
 
 from __future__ import annotations
@@ -86,18 +89,36 @@ def load_tuning(kind: str | ControllerKind, path: str | Path | None = None) -> d
     return dict(section)
 
 
-def build_controller(kind: str | ControllerKind, settings: Any | Mapping[str, Any] | None = None,
+def build_controller(kind: str | ControllerKind, values: Any | Mapping[str, Any] | None = None,
+                     *, estimator: str = "none", sensors: Any | None = None,
                      model: Any | None = None) -> Any:
-    """A ready controller of `kind`: settings object, dict of fields, or (None) the
-    package's tuning file."""
+    """A ready controller of `kind`: values a settings object, a dict of fields, or
+    (None) the package's tuning file; estimator "none" (fed the measurement) or
+    "kalman" (`estimation.with_estimator`, R from sensors.sigma: a SensorSpec, ideal
+    when None); model: the controller's model (default f_s of the nominal engine)."""
+    from lpre_controller.estimation import parse_estimator, with_estimator
+
     entry = _REGISTRY[_kind(kind)]
+    how = parse_estimator(estimator)  # a bad name fails before anything is built
+    sigma = _sensor_sigma(sensors)
     cls = _load(entry.settings)
-    if settings is None:
-        settings = cls.from_dict(load_tuning(kind))
-    elif isinstance(settings, Mapping):
-        settings = cls.from_dict(dict(settings))
+    if values is None:
+        values = cls.from_dict(load_tuning(kind))
+    elif isinstance(values, Mapping):
+        values = cls.from_dict(dict(values))
     if model is None:
         from lpre_plant.model.nlss import build_fs
 
         model = build_fs()
-    return _load(entry.builder)(model, settings)
+    return with_estimator(_load(entry.builder)(model, values), how, sigma)
+
+
+def _sensor_sigma(sensors: Any | None) -> tuple[float, ...]:
+    """The white-noise sigmas of a SensorSpec (zeros for None: ideal sensors)."""
+    from lpre_plant.model.sensors import SensorSpec
+
+    spec = SensorSpec.ideal() if sensors is None else sensors
+    if not isinstance(spec, SensorSpec):
+        raise ControllerError(f"sensors: expected a SensorSpec (SensorSpec.from_mapping), "
+                              f"got {type(spec).__name__}")
+    return spec.sigma

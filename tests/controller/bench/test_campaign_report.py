@@ -19,6 +19,23 @@ import pytest
 from lpre_controller.bench.campaign_report import CampaignRequest, run_campaign_report
 
 N_RUNS, T_END = 4, 1.7
+# A short scenario with everything a scenario adds: a fault, noisy sensors, the
+# Kalman estimator (the campaign's option); its seed is replaced by each run's.
+SCENARIO = """\
+description: "test: LOX pump head loss with noisy sensors, short window"
+seed: 99
+point: nominal
+handover_s: 1.5
+t_end_s: 1.7
+faults:
+  - kind: pump_head_loss
+    pump: O
+    t_s: 1.55
+    magnitude: 0.05
+sensors:
+  preset: bench_class
+  seed: 4
+"""
 
 
 @pytest.fixture(scope="module")
@@ -26,11 +43,18 @@ def dask_and_pool_runs(tmp_path_factory):
     distributed = pytest.importorskip("distributed")
     base = tmp_path_factory.mktemp("campaign")
     common = {"controller": "mpc", "n": N_RUNS, "t_end_s": T_END, "seed0": 7}
+    scenario_file = base / "short.yaml"
+    scenario_file.write_text(SCENARIO)
+    scen = {"controller": "lqr", "n": 2, "seed0": 3, "scenario": str(scenario_file),
+            "estimator": "kalman", "plots": False}
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   host="127.0.0.1", dashboard_address=None) as cluster:
         dask = run_campaign_report(CampaignRequest(**common,
                                                    scheduler=cluster.scheduler_address),
                                    base / "dask")
+        run_campaign_report(CampaignRequest(**scen, scheduler=cluster.scheduler_address),
+                            base / "scenario_dask")
+    run_campaign_report(CampaignRequest(**scen, workers=2), base / "scenario_pool")
     pool = run_campaign_report(CampaignRequest(**common, workers=2, plots=False),
                                base / "pool")
     serial = run_campaign_report(CampaignRequest(**{**common, "n": 2}, serial=True,
@@ -83,6 +107,20 @@ def test_pool_dask_and_serial_give_identical_runs(dask_and_pool_runs):
     assert not (base / "pool" / "histograms.png").exists()
 
 
+@pytest.mark.slow
+def test_a_scenario_campaign_gives_the_same_runs_on_the_pool_and_on_dask(dask_and_pool_runs):
+    base, _, _ = dask_and_pool_runs
+    pool, dask = _summary(base / "scenario_pool"), _summary(base / "scenario_dask")
+    assert (pool["executor"], dask["executor"]) == ("process", "dask")
+    assert pool["scenario"].endswith("short.yaml") and pool["estimator"] == "kalman"
+    assert pool["n_failed_runs"] == 0
+    assert [r["seed"] for r in pool["runs"]] == [3, 4]
+    assert pool["runs"] == dask["runs"]  # digests and KPIs, bit for bit
+    assert pool["runs"][0]["digest"] != pool["runs"][1]["digest"]  # the seed replaced 99
+    assert pool["t_end_s"] == 1.7 and pool["t_start_s"] == 1.5
+    assert "--scenario" in pool["worst_runs"][0]["sil_command"]
+
+
 def _campaign_script(repo_root, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(repo_root / "scripts" / "campaign.py"), *args],
                           capture_output=True, text=True, timeout=120, check=False)
@@ -109,3 +147,16 @@ def test_unreachable_scheduler_exits_2(repo_root, tmp_path):
                               "--scheduler-timeout", "1", "--no-progress")
     assert result.returncode == 2
     assert "cannot reach the Dask scheduler" in result.stderr
+
+
+def test_list_scenarios_and_an_unknown_scenario(repo_root, tmp_path):
+    listed = _campaign_script(repo_root, "--list-scenarios")
+    assert listed.returncode == 0
+    assert "fast_throttle_up: " in listed.stdout and "nominal: " in listed.stdout
+    bad = _campaign_script(repo_root, "-n", "1", "--controller", "pid", "--scenario", "nope",
+                           "--out", str(tmp_path / "x"), "--no-progress")
+    assert bad.returncode == 2
+    assert bad.stderr.strip().splitlines() == [bad.stderr.strip()]  # one line
+    assert "scenario nope: not in the library" in bad.stderr
+    missing = _campaign_script(repo_root, "-n", "1", "--out", str(tmp_path / "y"))
+    assert missing.returncode == 2 and "required: --controller" in missing.stderr

@@ -1,8 +1,12 @@
 """Seeded closed-loop runs, one at a time or many at once, and what they add up to.
 
 A `RunSpec` names one in-process run (controller, setpoint, dispersion seed,
-window); `run_one(spec)` builds the preprocessor reference and the controller,
-runs `run_closed_loop` and scores it with `lpre_plant.evaluation.scoring.score_run`,
+window), or a scenario of the library (`RunSpec.scenario`, `bench.scenario`:
+faults, sensors, hand-over, window, throttle profile) with the seed replacing
+the scenario's and the controller's estimator; `run_one(spec)` builds the
+preprocessor reference and the controller, runs `run_closed_loop` (a scenario:
+`scenario_run.run_scenario`) and scores it with
+`lpre_plant.evaluation.scoring.score_run`,
 the function scripts/report.py scores a recording of the ROS graph with
 (commanded sections held onto the state samples, their backward-difference
 velocities checked, the same limits); a recording differs only in taking the
@@ -32,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from lpre_controller.bench.closed_loop import ClosedLoopRun, run_closed_loop
+from lpre_controller.bench.closed_loop import run_closed_loop
 from lpre_controller.bench.executors import RunExecutor, single_thread_numerics
 from lpre_controller.bench.operating_points import (
     HOLD_FROM_S,
@@ -79,7 +83,10 @@ class RunSpec:
     keep_trace: also return the full trajectory (for plots); start: where the
     start sequence ramps the valves, "reference" (the setpoint's u_r, as the
     seed paper's open loop at each point) or "nominal" (u = 1 whatever the
-    setpoint).
+    setpoint). scenario: a library scenario's name or a scenario file's path; then
+    the scenario gives the setpoint (or throttle profile), faults, sensors,
+    hand-over and window (setpoint, window and start here are not used) and seed
+    replaces its seed. estimator: "none" or "kalman" (registry.build_controller).
     """
 
     controller: str
@@ -89,8 +96,17 @@ class RunSpec:
     t_end_s: float = RUN_END_S
     keep_trace: bool = False
     start: str = "reference"
+    scenario: str | None = None
+    estimator: str = "none"
 
     def __post_init__(self) -> None:
+        from lpre_controller.estimation import parse_estimator
+
+        parse_estimator(self.estimator)  # ControllerError naming `estimator`
+        if self.scenario is not None and (not isinstance(self.scenario, str)
+                                          or not self.scenario):
+            raise ControllerError(f"scenario must be a scenario's name or path, got "
+                                  f"{self.scenario!r}")
         if self.start not in START_MODES:
             raise ControllerError(f"start must be one of {START_MODES}, got {self.start!r}")
         sp = tuple(float(v) for v in self.setpoint)
@@ -155,7 +171,7 @@ class RunResult:
 _PER_PROCESS: dict[str, Any] = {}
 
 
-def _preprocessor():
+def shared_preprocessor():
     """One preprocessor per process (it caches the setpoints it has solved)."""
     if "pre" not in _PER_PROCESS:
         from lpre_preproc.equilibrium import build_preprocessor
@@ -164,7 +180,7 @@ def _preprocessor():
     return _PER_PROCESS["pre"]
 
 
-def _scaling():
+def shared_scaling():
     if "scaling" not in _PER_PROCESS:
         from lpre_plant.model.nlss import engine_scaling
         from lpre_plant.model.parameters import build_engine
@@ -175,7 +191,7 @@ def _scaling():
 
 def reference_for(setpoint: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
     """(x_r, u_r) of the preprocessor at setpoint (DESIGN.md order)."""
-    ref = _preprocessor().solve(tuple(float(v) for v in setpoint))
+    ref = shared_preprocessor().solve(tuple(float(v) for v in setpoint))
     return np.array(ref.x_r), np.array(ref.u_r)
 
 
@@ -185,8 +201,10 @@ def holds_from(kpis: Mapping[str, Any], hold_from_s: float = HOLD_FROM_S) -> boo
     return v is not None and v <= hold_from_s + 1e-9
 
 
-def _solver_stats(run: ClosedLoopRun) -> dict[str, Any]:
-    steps = run.closed_loop_status  # the closed loop's: the sequencer solves nothing
+def _solver_stats(run: Any) -> dict[str, Any]:
+    # the closed loop's steps: the sequencer solves nothing (a scheduled run's statuses
+    # carry the sequencer's too, with no solve and no time)
+    steps = getattr(run, "closed_loop_status", run.status)
     codes = [s.status for s in steps]
     times = np.array([s.solve_time_ms for s in steps]) if steps else np.zeros(1)
     paths: dict[str, int] = {}
@@ -204,11 +222,11 @@ def _solver_stats(run: ClosedLoopRun) -> dict[str, Any]:
     }
 
 
-def _sampled(run: ClosedLoopRun) -> dict[str, list[float]]:
+def _sampled(run: Any) -> dict[str, list[float]]:
     """p_CC, speeds and MRs at the control ticks (a light trace for envelope plots)."""
     step = run.config.ticks_per_control
     x = run.x[::step]
-    mr_cc, mr_gg, mr_pi = (np.asarray(m, dtype=float) for m in _scaling().mixture_ratios(x))
+    mr_cc, mr_gg, mr_pi = (np.asarray(m, dtype=float) for m in shared_scaling().mixture_ratios(x))
     return {"t": run.t[::step].tolist(), "p_CC": x[:, _I_PCC].tolist(),
             "omega_H": x[:, _I_WH].tolist(), "omega_O": x[:, _I_WO].tolist(),
             "MR_CC": mr_cc.tolist(), "MR_GG": mr_gg.tolist(), "MR_PI": mr_pi.tolist()}
@@ -230,11 +248,18 @@ def run_one(spec: RunSpec, hold_from_s: float = HOLD_FROM_S) -> RunResult:
     single_thread_numerics()
     t0 = time.perf_counter()
     try:
-        x_r, u_r = reference_for(spec.setpoint)
-        controller = build_controller(spec.controller)
-        run = run_closed_loop(controller, x_r, u_r, spec.config(u_r))
-        kpis = score_run(run.t, run.x, run.t_ctrl, run.u_cmd, spec.setpoint,
-                         _scaling()).kpis.as_dict()
+        run: Any
+        if spec.scenario is not None:
+            from lpre_controller.bench.scenario_run import run_scenario
+
+            run, kpis = run_scenario(spec.scenario, spec.controller, spec.estimator,
+                                     seed=spec.seed)
+        else:
+            x_r, u_r = reference_for(spec.setpoint)
+            controller = build_controller(spec.controller, estimator=spec.estimator)
+            run = run_closed_loop(controller, x_r, u_r, spec.config(u_r))
+            kpis = score_run(run.t, run.x, run.t_ctrl, run.u_cmd, spec.setpoint,
+                             shared_scaling()).kpis.as_dict()
     except Exception as err:  # noqa: BLE001 - one bad run must not end a campaign
         text = "".join(traceback.format_exception_only(type(err), err)).strip()
         return RunResult(spec=spec, kpis=None, holds=False, hold_from_s=hold_from_s,
@@ -244,6 +269,10 @@ def run_one(spec: RunSpec, hold_from_s: float = HOLD_FROM_S) -> RunResult:
     if spec.keep_trace:
         trace = {"t": run.t, "x": run.x, "u": run.u, "t_ctrl": run.t_ctrl,
                  "u_cmd": run.u_cmd}
+        if getattr(run, "y", None) is not None:
+            trace["y"] = run.y  # what the sensors gave the controller
+        if getattr(run, "p_cc_r", None) is not None:
+            trace["p_cc_r"] = run.p_cc_r  # a throttle run's tracked setpoint (t_ctrl)
     return RunResult(spec=spec, kpis=kpis, holds=holds_from(kpis, hold_from_s),
                      hold_from_s=hold_from_s, digest=digest(run.x), solver=_solver_stats(run),
                      wall_s=time.perf_counter() - t0, sampled=_sampled(run), trace=trace)
@@ -255,8 +284,10 @@ def run_one(spec: RunSpec, hold_from_s: float = HOLD_FROM_S) -> RunResult:
 def campaign_specs(n: int, controller: str, seed0: int = 0,
                    setpoint: Sequence[float] = NOMINAL_SETPOINT,
                    t_start_s: float = RUN_START_S, t_end_s: float = RUN_END_S,
-                   start: str = "reference") -> list[RunSpec]:
-    """n runs of one controller on seeds seed0 .. seed0 + n - 1 (start: RunSpec.start)."""
+                   start: str = "reference", scenario: str | None = None,
+                   estimator: str = "none") -> list[RunSpec]:
+    """n runs of one controller on seeds seed0 .. seed0 + n - 1 (start, scenario and
+    estimator: RunSpec's)."""
     if n < 1:
         raise ControllerError(f"a campaign needs at least one run, got n = {n}")
     if seed0 < 0:
@@ -264,7 +295,8 @@ def campaign_specs(n: int, controller: str, seed0: int = 0,
                               f"got {seed0}")
     sp = tuple(float(v) for v in setpoint)
     return [RunSpec(controller=controller, setpoint=sp, seed=seed0 + i,  # type: ignore[arg-type]
-                    t_start_s=t_start_s, t_end_s=t_end_s, start=start) for i in range(n)]
+                    t_start_s=t_start_s, t_end_s=t_end_s, start=start, scenario=scenario,
+                    estimator=estimator) for i in range(n)]
 
 
 def run_campaign(specs: Sequence[RunSpec], executor: RunExecutor,
@@ -283,11 +315,17 @@ def run_campaign(specs: Sequence[RunSpec], executor: RunExecutor,
 
 def sil_command(spec: RunSpec, out_dir: str | None = None) -> str:
     """The scripts/sil.py command that re-runs spec in the full ROS graph, recorded."""
+    est = "" if spec.estimator == "none" else f" --estimator {spec.estimator}"
+    if spec.scenario is not None:
+        stem = spec.scenario.rsplit("/", 1)[-1].removesuffix(".yaml").removesuffix(".yml")
+        out = out_dir or f"runs/{stem}_{spec.controller}_seed{spec.seed}"
+        return (f"scripts/sil.py --controller {spec.controller} --scenario {spec.scenario} "
+                f"--seed {spec.seed}{est} --out {out}")
     sp = " ".join(f"{v:g}" for v in spec.setpoint)
     out = out_dir or f"runs/{spec.controller}_seed{spec.seed}"
     start = "" if spec.start == "reference" else f" --start {spec.start}"
     return (f"scripts/sil.py --controller {spec.controller} --setpoint {sp} "
-            f"--seed {spec.seed}{start} --out {out}")
+            f"--seed {spec.seed}{start}{est} --out {out}")
 
 
 _DIST_KEYS = ("settling_time_s", "overshoot_pct", "constraints_verified_s",

@@ -1,7 +1,9 @@
 """A robustness campaign run and reported: what scripts/campaign.py does.
 
 `run_campaign_report(request, out)` runs request.n dispersed closed-loop runs
-of one controller (run i on seed seed0 + i, `campaign.run_one`) on the
+of one controller (run i on seed seed0 + i, `campaign.run_one`), at a setpoint
+or in a scenario of the library (request.scenario: its seed replaced by
+seed0 + i), on the
 executor the request names (a local process pool, a Dask scheduler, a Dask
 cluster started on loopback for the campaign, or this process), summarises
 them (`campaign.summarise`, with the request and the machine as metadata) and
@@ -39,6 +41,7 @@ from lpre_plant.evaluation.figures import new_figure, save_figure
 from lpre_plant.model.limits import nominal_limits
 
 __all__ = [
+    "RunProgress",
     "CampaignOutcome",
     "CampaignRequest",
     "format_summary",
@@ -55,7 +58,8 @@ class CampaignRequest:
     Dask scheduler address, waited for scheduler_timeout_s; local_cluster: a Dask
     cluster of that many workers on loopback; else a pool of `workers` processes);
     worst: the worst runs listed; plots: write the figures; command: the command
-    line, recorded in summary.json."""
+    line, recorded in summary.json; scenario: a library scenario's name (or a
+    file's path) instead of setpoint, t_end_s and start; estimator: none | kalman."""
 
     controller: str
     n: int
@@ -71,6 +75,8 @@ class CampaignRequest:
     worst: int = 5
     plots: bool = True
     command: str = ""
+    scenario: str | None = None
+    estimator: str = "none"
 
 
 @dataclass(frozen=True)
@@ -80,6 +86,34 @@ class CampaignOutcome:
     summary: Mapping[str, Any]
     results: tuple[RunResult, ...]
     files: tuple[Path, ...]
+
+
+class RunProgress:
+    """A tqdm bar of the runs on stderr (counting those not holding), or nothing;
+    start(total) and update(result) fit run_campaign_report's on_start / on_result."""
+
+    def __init__(self, enabled: bool, label: str) -> None:
+        self.enabled, self.label, self.n_bad = enabled, label, 0
+        self.bar: Any = None
+
+    def start(self, total: int) -> None:
+        if self.enabled:
+            import sys
+
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=self.label, unit="run", file=sys.stderr,
+                            dynamic_ncols=True)
+
+    def update(self, r: RunResult) -> None:
+        self.n_bad += 0 if r.holds else 1
+        if self.bar is not None:
+            self.bar.update(1)
+            self.bar.set_postfix(not_holding=self.n_bad, refresh=False)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 # --- figures ---------------------------------------------------------------------
@@ -183,8 +217,9 @@ def _fmt(v: Any, spec: str = ".3f") -> str:
 def format_summary(summary: Mapping[str, Any]) -> str:
     """The campaign in text: hold rate, a KPI distribution table, the worst runs."""
     k = summary["kpis"]
+    where = f" in scenario {summary['scenario']}" if summary.get("scenario") else ""
     lines = [
-        f"campaign: {summary['controller']}, {summary['n_runs']} runs, seeds "
+        f"campaign: {summary['controller']}{where}, {summary['n_runs']} runs, seeds "
         f"{summary['seed0']}..{summary['seed0'] + summary['n_runs'] - 1}, executor "
         f"{summary['executor']} ({summary['workers']} workers), "
         f"{summary['wall_s']:.1f} s wall, {summary['runs_per_minute']:.1f} runs/min",
@@ -243,9 +278,19 @@ def run_campaign_report(request: CampaignRequest, out: Path,
 def _run(request: CampaignRequest, scheduler: str | None, out: Path,
          on_start: Callable[[int], None] | None,
          on_result: Callable[[RunResult], None] | None) -> CampaignOutcome:
-    specs = campaign_specs(request.n, request.controller, request.seed0,
-                           tuple(request.setpoint), t_end_s=request.t_end_s,
-                           start=request.start)
+    setpoint, t_end_s, start = tuple(request.setpoint), request.t_end_s, request.start
+    if request.scenario is not None:
+        from lpre_controller.bench.scenario import load_scenario
+        from lpre_controller.bench.scenario_run import scenario_setpoint
+
+        sc = load_scenario(request.scenario)  # a bad name fails here, before any run
+        setpoint, t_end_s, start = scenario_setpoint(sc), sc.t_end_s, sc.start
+        t_start_s: float = sc.window_start_s
+    specs = campaign_specs(request.n, request.controller, request.seed0, setpoint,
+                           t_end_s=t_end_s, start=start, scenario=request.scenario,
+                           estimator=request.estimator)
+    if request.scenario is None:
+        t_start_s = specs[0].t_start_s
     kind = "serial" if request.serial else ("dask" if scheduler else "process")
     executor = make_executor(kind, workers=request.workers, address=scheduler,
                              timeout_s=request.scheduler_timeout_s)
@@ -258,11 +303,13 @@ def _run(request: CampaignRequest, scheduler: str | None, out: Path,
     wall = time.perf_counter() - t0
     meta = {
         "controller": request.controller,
-        "setpoint": list(request.setpoint),
+        "scenario": request.scenario,
+        "estimator": request.estimator,
+        "setpoint": list(setpoint),
         "seed0": request.seed0,
-        "t_start_s": specs[0].t_start_s,
-        "t_end_s": request.t_end_s,
-        "start": request.start,
+        "t_start_s": t_start_s,
+        "t_end_s": t_end_s,
+        "start": start,
         "executor": executor.name,
         "scheduler": scheduler,
         "local_cluster": request.local_cluster,
@@ -280,10 +327,11 @@ def _run(request: CampaignRequest, scheduler: str | None, out: Path,
                                               indent=1) + "\n")
     files = [out / "summary.json", out / "runs.json"]
     if request.plots:
-        title = (f"{request.controller.upper()} campaign: {len(specs)} dispersed runs, seeds "
+        what = "" if request.scenario is None else f" in {request.scenario}"
+        title = (f"{request.controller.upper()} campaign{what}: {len(specs)} dispersed runs, seeds "
                  f"{request.seed0}..{request.seed0 + len(specs) - 1}, hold rate "
                  f"{summary['constraint_hold_rate']:.2f}")
         files.append(plot_histograms(results, title, out / "histograms.png", HOLD_FROM_S))
-        files.append(plot_envelope(results, request.setpoint, title, out / "envelope.png",
+        files.append(plot_envelope(results, setpoint, title, out / "envelope.png",
                                    HOLD_FROM_S))
     return CampaignOutcome(summary=summary, results=tuple(results), files=tuple(files))

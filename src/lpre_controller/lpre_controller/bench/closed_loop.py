@@ -5,6 +5,15 @@ Same objects, same order, same numbers as the multi-process lockstep graph
 actuator -> plant in between), so both give the same trajectories; this one
 runs without ROS and is what campaigns, tuning and most tests use.
 
+The controller sees the run's sensors (`RunConfig.sensors`,
+`lpre_plant.model.sensors`): at every tick k of the window the measurement
+y = `SensorModel.measure(first_tick + k, t, x)` of the true state x, the model
+stepped through the ticks before t_start by `run_start`, so a run from
+t_start measures what a run from t = 0 measures from there on. The sequencer
+and the controller get y; `ClosedLoopRun.x` is the true state (what the KPIs
+score) and `ClosedLoopRun.y` the measurements. With ideal sensors y is x bit
+for bit.
+
 A run from t_start before the hand-over carries the start sequence too: the
 same `StartSequencer` the controller node runs commands the valves and the
 igniters until `handover_s`; then the controller is reset with the
@@ -26,7 +35,7 @@ from lpre_controller.sequencer import StartSequencer
 from lpre_plant.model.run_config import (
     RunConfig,
     initial_command_sections,
-    plant_at_start,
+    run_start,
     servo_at_start,
 )
 from lpre_plant.model.valves import angles_from_sections, sections_from_angles
@@ -36,9 +45,10 @@ __all__ = ["ClosedLoopRun", "run_closed_loop", "sequence_status", "hand_over"]
 
 @dataclass(frozen=True)
 class ClosedLoopRun:
-    """Samples of one run. Ticks: t, x (measured, non-dim), alpha (actual angles held
-    over the tick), u (their sections). Control ticks: t_ctrl, u_cmd, statuses and
-    closed (False while the start sequence commanded, True from the hand-over)."""
+    """Samples of one run. Ticks: t, x (the true state, non-dim), y (what the sensors
+    gave the controller; x itself with ideal sensors), alpha (actual angles held over
+    the tick), u (their sections). Control ticks: t_ctrl, u_cmd, statuses and closed
+    (False while the start sequence commanded, True from the hand-over)."""
 
     config: RunConfig
     t: np.ndarray
@@ -51,6 +61,7 @@ class ClosedLoopRun:
     outputs: np.ndarray
     wall_s: float
     closed: np.ndarray | None = None
+    y: np.ndarray | None = None
 
     @property
     def closed_loop_status(self) -> tuple[ControllerStatus, ...]:
@@ -94,18 +105,19 @@ def run_closed_loop(controller: Controller, x_r, u_r, config: RunConfig | None =
     cfg = RunConfig() if config is None else config
     x_r, u_r = np.asarray(x_r, dtype=float), np.asarray(u_r, dtype=float)
     sequencer = StartSequencer(cfg)
-    plant, servo = plant_at_start(cfg)
+    plant, servo, sensors = run_start(cfg)
     _, alpha_cmd = servo_at_start(cfg)
     u_prev = initial_command_sections(cfg)
     controller.reset(x_r, u_r, u_prev)
     n = cfg.n_ticks
-    ts, xs, outs = np.empty(n + 1), np.empty((n + 1, 12)), []
+    ts, xs, ys, outs = np.empty(n + 1), np.empty((n + 1, 12)), np.empty((n + 1, 12)), []
     als = np.empty((n, 5))
     t_ctrl, u_cmd, statuses, closed = [], [], [], []
     wall0 = time.perf_counter()
     for k in range(n + 1):
         t = cfg.tick_time(k)
         ts[k], xs[k] = t, plant.measured_state()
+        ys[k] = sensors.measure(cfg.first_tick + k, t, xs[k])
         outs.append(plant.outputs())
         if k == n:
             break
@@ -115,10 +127,10 @@ def run_closed_loop(controller: Controller, x_r, u_r, config: RunConfig | None =
                 u, status = sequencer.sections(t), sequence_status(t)
             else:
                 if sequencer.is_handover(t):
-                    hand_over(controller, x_r, u_r, u_prev, xs[k])
+                    hand_over(controller, x_r, u_r, u_prev, ys[k])
                 if before_step is not None:
                     before_step(k, t)
-                u, status = controller.step(xs[k], t)
+                u, status = controller.step(ys[k], t)
             t_ctrl.append(t)
             u_cmd.append(u)
             statuses.append(status)
@@ -132,5 +144,5 @@ def run_closed_loop(controller: Controller, x_r, u_r, config: RunConfig | None =
         config=cfg, t=ts, x=xs, alpha=als, u=sections_from_angles(als),
         t_ctrl=np.array(t_ctrl), u_cmd=np.array(u_cmd), status=tuple(statuses),
         outputs=np.array(outs), wall_s=time.perf_counter() - wall0,
-        closed=np.array(closed, dtype=bool),
+        closed=np.array(closed, dtype=bool), y=ys,
     )

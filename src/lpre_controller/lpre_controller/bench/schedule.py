@@ -351,7 +351,9 @@ class ReferenceSchedule:
 @dataclass(frozen=True)
 class ScheduledRun:
     """A `ClosedLoopRun`-like record plus, at each control tick, the demand, the
-    tracked setpoint, the reference and whether the controller was re-linearised."""
+    tracked setpoint, the reference and whether the controller was re-linearised (those
+    at the closed-loop control ticks: `closed` marks them among t_ctrl; y: what the
+    sensors gave the controller)."""
 
     config: Any
     t: np.ndarray
@@ -368,6 +370,8 @@ class ScheduledRun:
     u_ref: np.ndarray
     relinearised: np.ndarray
     wall_s: float
+    y: np.ndarray | None = None
+    closed: np.ndarray | None = None
 
 
 def _relinearise(controller: Any, ref: ScheduledReference, keep_integral: bool) -> None:
@@ -410,4 +414,5 @@ def run_scheduled(controller: Any, schedule: ReferenceSchedule, config: Any,
         demand=np.array([r.demand for r in refs]), p_cc_r=np.array([r.p_cc_r for r in refs]),
         x_ref=np.array([r.x_r for r in refs]), u_ref=np.array([r.u_r for r in refs]),
         relinearised=np.array([r.relinearise for r in refs]), wall_s=run.wall_s,
+        y=run.y, closed=run.closed,
     )
