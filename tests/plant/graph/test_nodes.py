@@ -319,7 +319,8 @@ def test_a_keyed_preprocessor_and_throttle_drop_hostile_setpoints_and_a_clock_go
         ros_processes, ros_env, tmp_path):
     """A hostile publisher on /lpre/setpoint (the batch of graph_hostile.py, a feasible
     setpoint no throttle run asks for) and a /clock that goes back 0.5 s after every
-    tick: the throttle node does not stop on time going back (it used to raise
+    tick: the throttle node in realtime mode (its /clock path: in lockstep it follows the
+    plant's signed /lpre/outputs) does not stop on time going back (it used to raise
     ScheduleError), both LatestClock readers drop and count it, the preprocessor takes
     only the throttle's signed setpoints, and every reference it publishes is the
     library's solve of the throttle's setpoints in order (the clean run, to 1e-9)."""
@@ -338,7 +339,7 @@ def test_a_keyed_preprocessor_and_throttle_drop_hostile_setpoints_and_a_clock_go
     pre = ros_processes(["-m", "lpre_preproc.preproc_node"], env)
     started_when(pre, "reference published", 60)
     thr = ros_processes(["-m", "lpre_controller.throttle_node", *params(
-        profile=[0.0, 1.0, 0.3, 0.9], subscribers=2)], env)
+        profile=[0.0, 1.0, 0.3, 0.9], subscribers=2, mode="realtime")], env)
     started_when(thr, "ready: 2 subscriber(s)", 60)
     clock = ros_processes([HELPERS / "graph_clock.py", "--t-end-s", "0.6", "--back-s", "0.25",
                            "--subscribers", "2"], env)
