@@ -52,6 +52,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="leave the sectional velocity limits out of the constraint check")
     ap.add_argument("--allow-truncated", action="store_true",
                     help="read a recording whose writer was killed (no MCAP footer)")
+    ap.add_argument("--faults", type=pathlib.Path, default=None, metavar="FAULTS.json",
+                    help="the run's faults (Faults.to_mapping, as sil.py writes DIR/faults.json):"
+                         " their onsets are marked on the plots")
     args = ap.parse_args(argv)
     if not args.recording.exists():
         print(f"report.py: no such recording: {args.recording}", file=sys.stderr)
@@ -62,13 +65,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     from lpre_plant.model.parameters import build_engine
 
     scaling = engine_scaling(build_engine())
+    events: tuple[tuple[float, str], ...] = ()
+    if args.faults is not None:
+        from lpre_plant.model.faults import Faults
+
+        try:
+            events = Faults.from_mapping(json.loads(args.faults.read_text())).events()
+        except (OSError, ValueError) as err:  # ModelError is a ValueError
+            print(f"report.py: --faults {args.faults}: {err}", file=sys.stderr)
+            return 2
     try:
         window = KpiWindow(t_start_s=args.t_start, final_window_s=args.final_window)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", TruncatedRecordingWarning)
             report = report_recording(args.recording, scaling, out, u_source=args.u_source,
                                       window=window, check_rates=args.check_rates,
-                                      allow_truncated=args.allow_truncated)
+                                      allow_truncated=args.allow_truncated, events=events)
         for warning in caught:
             print(f"report.py: warning: {warning.message}", file=sys.stderr)
     except ImportError as err:

@@ -320,3 +320,21 @@ def test_throttle_node_refuses_bad_parameters(ros_env, param, message):
                          timeout=60)
     assert res.returncode == 2, res.stdout + res.stderr
     assert message in res.stderr
+
+
+def test_a_faulted_scenario_run_marks_its_faults_in_the_report(ros_env, tmp_path):
+    """A scenario with a fault: the launcher records the run's faults (DIR/faults.json)
+    and the report marks their onsets (kpis.json "events", the plots' lines)."""
+    scenario = tmp_path / "fault.yaml"
+    scenario.write_text("description: a LOX pump head loss for the report test\n"
+                        "point: nominal\nt_end_s: 1.8\n"
+                        "faults: [{kind: pump_head_loss, pump: O, t_s: 1.6, magnitude: 0.05}]\n")
+    out = tmp_path / "run"
+    res = subprocess.run([sys.executable, str(ROOT / "scripts" / "sil.py"), "--controller", "lqr",
+                          "--scenario", str(scenario), "--from", "1.5", "--out", str(out)],
+                         env=ros_env, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert json.loads((out / "faults.json").read_text())[0]["kind"] == "pump_head_loss"
+    events = json.loads((out / "kpis.json").read_text())["events"]
+    assert any(abs(e["t_s"] - 1.6) < 1e-9 and "pump_head_loss O" in e["label"]
+               for e in events), events

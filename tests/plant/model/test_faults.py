@@ -328,3 +328,15 @@ def test_run_config_carries_the_faults_and_checks_their_times():
         RunConfig(t_start_s=1.0, handover_s=1.0, faults=late)
     with pytest.raises(ModelError, match=r"^faults must be a Faults set"):
         RunConfig(faults=_ALL)  # type: ignore[arg-type]
+
+
+def test_the_faults_events_are_their_onsets_in_time_order_with_what_and_where():
+    from lpre_plant.model.faults import Faults
+
+    faults = Faults.from_mapping([
+        {"kind": "servo_degraded", "valve": "VGO", "t_s": 2.2, "bandwidth_factor": 0.5},
+        {"kind": "pump_head_loss", "pump": "O", "t_s": 2.0, "magnitude": 0.05},
+        {"kind": "gg_ignition_delay", "extra_delay_s": 0.05},
+    ])
+    assert faults.events() == ((2.0, "pump_head_loss O"), (2.2, "servo_degraded VGO"))
+    assert Faults().events() == ()

@@ -418,9 +418,12 @@ def _run_graph(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag: 
 
 
 def _report(bag: Path, out: Path, root: Path, signals: StopSignals) -> int:
-    """scripts/report.py in its own session, stopped by PID on a stop signal."""
-    rep = subprocess.Popen([sys.executable, "scripts/report.py", str(bag), "--out", str(out)],
-                           cwd=root, start_new_session=True)
+    """scripts/report.py in its own session, stopped by PID on a stop signal (with the
+    run's faults, when it has any, so the plots mark their onsets)."""
+    faults = out / "faults.json"
+    extra = ["--faults", str(faults)] if faults.exists() else []
+    rep = subprocess.Popen([sys.executable, "scripts/report.py", str(bag), "--out", str(out),
+                            *extra], cwd=root, start_new_session=True)
     try:
         while rep.poll() is None:
             signals.check()
@@ -451,6 +454,8 @@ def _record_drops(kpis: Path, drops: dict[str, dict[str, dict[str, int]]]) -> No
 def _launch(run: SilRun, root: Path, params: dict[str, Any], signals: StopSignals) -> int:
     out = run.out
     bag = out / "run.mcap"
+    if len(run.faults):  # the run's record of its faults: the report marks their onsets
+        (out / "faults.json").write_text(json.dumps(run.faults.to_mapping(), indent=2) + "\n")
     with ros_domain(os.environ.get("ROS_DOMAIN_ID")) as dom:
         _say(f"controller {run.controller}, setpoint {run.setpoint}, seed {run.seed}, "
              f"{run.mode}, ROS_DOMAIN_ID {dom}, output {out}/")

@@ -33,7 +33,7 @@ __all__ = [
 ]
 
 #: What one SIL run writes into its folder, besides its plots (*.png).
-RUN_FILES = ("run.mcap", "kpis.json", "pids.json", "logs")
+RUN_FILES = ("run.mcap", "kpis.json", "pids.json", "faults.json", "logs")
 
 
 def check_output_folder(path: Path) -> None:

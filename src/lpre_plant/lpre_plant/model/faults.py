@@ -363,6 +363,19 @@ class Faults:
     def __iter__(self) -> Iterator[_Fault]:
         return iter(self.faults)
 
+    def events(self) -> tuple[tuple[float, str], ...]:
+        """(onset time [s], label) of each fault that starts at a time, in time order, for
+        the report's event lines; a late GG ignition shows as its igniter's own event."""
+        out = []
+        for f in self.faults:
+            t = getattr(f, "t_s", None)
+            if t is None:
+                continue
+            target = next((str(getattr(f, n)) for n in ("valve", "turbine", "pump", "line")
+                           if hasattr(f, n)), "")
+            out.append((float(t), f"{f.KIND} {target}".strip()))
+        return tuple(sorted(out))
+
     def __len__(self) -> int:
         return len(self.faults)
 
