@@ -21,6 +21,7 @@ from lpre_plant.model.valves import section_max
 from lpre_plant.recording.layout import msgtype_for
 from lpre_plant.recording.reader import (
     LEGACY_STATUS_NAMES,
+    PRE_PHASE_STATUS_NAMES,
     RUN_KEY_FIELD,
     RUN_METADATA,
     read_vectors,
@@ -151,6 +152,16 @@ def test_the_report_scores_against_the_reference_the_controller_used(tmp_path):
     taken = tmp_path / "taken.mcap"
     _write(taken, hostile=False, status_ref=REF_T[1])
     np.testing.assert_array_equal(load_run(taken, SCALING).reference, REFS[1])
+
+
+def test_a_status_recorded_before_the_phase_field_is_read_as_recorded(tmp_path):
+    path = tmp_path / "pre_phase.mcap"
+    _write(path, hostile=False, key=None, status_names=PRE_PHASE_STATUS_NAMES,
+           status_ref=REF_T[1])
+    status = read_vectors(path)[itf.TOPIC_CONTROLLER_STATUS]
+    assert status.names == PRE_PHASE_STATUS_NAMES and len(status) == TICKS // 10
+    assert not status.skipped
+    np.testing.assert_array_equal(load_run(path, SCALING).reference, REFS[1])
 
 
 def test_a_status_without_reference_t_keeps_the_last_reference(tmp_path):

@@ -46,6 +46,7 @@ from lpre_plant.recording.scan import Damage, McapScan
 
 __all__ = [
     "LEGACY_STATUS_NAMES",
+    "PRE_PHASE_STATUS_NAMES",
     "RUN_KEY_FIELD",
     "RUN_METADATA",
     "SKIP_CAUSES",
@@ -78,6 +79,8 @@ RUN_METADATA = "lpre_run"
 RUN_KEY_FIELD = "key"
 #: /lpre/controller_status before it carried ``reference_t`` (read as recorded).
 LEGACY_STATUS_NAMES: tuple[str, ...] = itf.CONTROLLER_STATUS_NAMES[:7]
+#: /lpre/controller_status with ``reference_t`` but before ``phase`` (read as recorded).
+PRE_PHASE_STATUS_NAMES: tuple[str, ...] = itf.CONTROLLER_STATUS_NAMES[:8]
 #: The readers' words for the admission's causes where they had their own before.
 _CAUSE_WORDS = {Cause.MALFORMED: "refused", Cause.NON_FINITE: "refused",
                 Cause.OUT_OF_SPAN: "stamp out of span"}
@@ -378,8 +381,10 @@ def read_vectors(
 def _expected_names(topic: str, entry: _TopicRows, check_contract: bool) -> tuple[str, ...]:
     contract = itf.VECTOR_TOPICS.get(topic)
     if check_contract and contract is not None:
-        if topic == itf.TOPIC_CONTROLLER_STATUS and _mostly_legacy(entry):
-            return LEGACY_STATUS_NAMES
+        if topic == itf.TOPIC_CONTROLLER_STATUS:
+            for older in (LEGACY_STATUS_NAMES, PRE_PHASE_STATUS_NAMES):
+                if _mostly_labelled(entry, older):
+                    return older
         return contract.names
     labels = Counter(msg.layout.dim[0].label for _, msg in entry.messages if msg.layout.dim)
     for label, _ in labels.most_common():
@@ -389,11 +394,12 @@ def _expected_names(topic: str, entry: _TopicRows, check_contract: bool) -> tupl
     return contract.names if contract is not None else ()
 
 
-def _mostly_legacy(entry: _TopicRows) -> bool:
-    """A status topic recorded before ``reference_t``: most messages carry the old label."""
+def _mostly_labelled(entry: _TopicRows, names: tuple[str, ...]) -> bool:
+    """A status topic recorded by an older controller: most messages carry the label of
+    these (older) names."""
     labels = Counter(msg.layout.dim[0].label for _, msg in entry.messages if msg.layout.dim)
     top = labels.most_common(1)
-    return bool(top) and top[0][0] == itf.label_for(LEGACY_STATUS_NAMES)
+    return bool(top) and top[0][0] == itf.label_for(names)
 
 
 def _series(topic: str, entry: _TopicRows, check_contract: bool,
