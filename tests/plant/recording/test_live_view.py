@@ -218,8 +218,11 @@ def test_the_node_serves_what_the_graph_publishes_as_it_was_recorded(tmp_path, r
         recorder = ros_processes([RECORD, "-o", output], ros_env, cwd=REPO)
         recorder.wait_for_event("ready", START_TIMEOUT_S)
         ticks = 400
+        # the talker waits for both listeners of /lpre/state (the recorder and the view):
+        # on a loaded machine a late participant is found only at its next announcement
         talker = ros_processes([PEER, "pub", "--ticks", str(ticks), "--exit-when-done",
-                                "--period-s", "0.001"], ros_env)
+                                "--period-s", "0.001", "--subscribers", "2",
+                                "--match", itf.TOPIC_STATE], ros_env)
         talker.wait_for_event("done", START_TIMEOUT_S + ticks * 0.01)
         client.pump_for(2.0)
         assert stop(talker) == 0
