@@ -18,6 +18,7 @@ from pathlib import Path
 from lpre_controller.bench.sil_benchmark import sil_benchmark_rows
 from lpre_controller.registry import ControllerKind
 from lpre_plant.cli import arg_types
+from lpre_plant.cli.tables import print_rows
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -30,13 +31,8 @@ def main() -> int:
                     help="also measure the run served live (--live) to a viewer")
     args = ap.parse_args()
     launcher = [sys.executable, str(ROOT / "scripts" / "sil.py")]
-    try:
-        rows = sil_benchmark_rows(launcher, args.controller, args.repeat, ROOT, live=args.live)
-    except RuntimeError as err:
-        print(err, file=sys.stderr)
-        return 1
-    print("\n".join(rows))
-    return 0
+    return print_rows(lambda: sil_benchmark_rows(launcher, args.controller, args.repeat, ROOT,
+                                                 live=args.live))
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ import json
 import sys
 
 from lpre_plant.cli import arg_types
+from lpre_plant.cli.tables import print_rows
 from lpre_plant.graph.transport_benchmark import (
     MODES,
     TransportBenchmarkError,
@@ -40,13 +41,8 @@ def main() -> int:
     if args.role == "sub":
         print(json.dumps(subscriber(args.mode, args.n)), flush=True)
         return 0
-    try:
-        rows = transport_rows([sys.executable, __file__], args.n, args.repeat)
-    except TransportBenchmarkError as err:
-        print(err, file=sys.stderr)
-        return 1
-    print("\n".join(rows))
-    return 0
+    return print_rows(lambda: transport_rows([sys.executable, __file__], args.n, args.repeat),
+                      (TransportBenchmarkError,))
 
 
 if __name__ == "__main__":

@@ -1,7 +1,13 @@
 """End to end: a foreign publisher on /lpre/state (a keyless peer sending well-formed false
 states for future ticks, and malformed ones) fails a lockstep `sil.py` run, naming it;
 with --allow-foreign-publishers the run is the clean run (same KPIs), its kpis.json
-counting what the nodes dropped. The clean run's status names the reference in force."""
+counting what the nodes dropped. The clean run's status names the reference in force.
+
+The intruder is on the domain before the launch, the case discovery is slowest for: a
+new participant may see it only at its next periodic announcement (3 s). The launcher
+waits for that before the plant starts (publishers.DISCOVERY_SETTLE_S); the run lasts
+1 s (not less) so that the controller, started with the launcher, has had as long to
+receive the intruder's messages and drop them."""
 
 from __future__ import annotations
 
@@ -22,7 +28,7 @@ ROOT = HELPERS.parent.parent
 
 def _sil(env: dict[str, str], out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, str(ROOT / "scripts" / "sil.py"), "--controller",
-                           "lqr", "--from", "1.5", "--t-end", "1.7", "--timeout", "60",
+                           "lqr", "--from", "1.5", "--t-end", "2.5", "--timeout", "60",
                            "--out", str(out), *extra], env=env, cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
 
@@ -65,5 +71,5 @@ def test_a_foreign_publisher_fails_the_run_unless_allowed(ros_env, ros_processes
 
     series = read_vectors(tmp_path / "clean" / "run.mcap")
     status, reference = series["/lpre/controller_status"], series["/lpre/reference"]
-    assert len(reference) == 1 and len(status) == 21  # 1.5 .. 1.7 s every 10 ms
+    assert len(reference) == 1 and len(status) == 101  # 1.5 .. 2.5 s every 10 ms
     np.testing.assert_array_equal(status.column("reference_t"), reference.t[0])

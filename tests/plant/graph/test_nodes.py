@@ -344,8 +344,9 @@ def test_a_keyed_preprocessor_and_throttle_drop_hostile_setpoints_and_a_clock_go
     clock = ros_processes([HELPERS / "graph_clock.py", "--t-end-s", "0.6", "--back-s", "0.25",
                            "--subscribers", "2"], env)
     assert wait_exit(clock, 60) == 0, clock.transcript()
-    for proc in (thr, pre, listen):  # all stop once the /clock publisher has left
+    for proc in (thr, pre):  # both stop once the /clock publisher has left
         assert wait_exit(proc, 30) == 0, proc.transcript()
+    assert stop(listen) == 0, listen.transcript()  # all they published is in
     stop(hostile)
     thr_drops, pre_drops = final_drops(thr), final_drops(pre)
     assert thr_drops["/clock"]["clock went back"] > 0, thr.transcript()
@@ -358,9 +359,13 @@ def test_a_keyed_preprocessor_and_throttle_drop_hostile_setpoints_and_a_clock_go
     references = np.array(got["/lpre/reference"])
     assert len(setpoints) >= 3, thr.transcript()
     assert np.all(setpoints[:, 2] == 5.25)  # the throttle's mixture ratios, never 5.3
-    # one reference at start-up and one per throttle setpoint, nothing else
+    # one solve at start-up and one per throttle setpoint that changes the one in force,
+    # nothing else (a setpoint equal to it, e.g. the nominal at t = 0, is answered with the
+    # reference in force re-stamped, unlogged)
+    before = np.vstack([NOMINAL_SETPOINT.as_array(), setpoints[:-1, 1:]])
+    changes = int(np.sum(np.any(setpoints[:, 1:] != before, axis=1)))
     logged = [s for s in pre.stdout_lines + pre.stderr_lines if "reference published" in s]
-    assert len(logged) == 1 + len(setpoints), pre.transcript()
+    assert len(logged) == 1 + changes, pre.transcript()
     assert not any("MR_PI_r 5.3" in s for s in logged)
     lib = Preprocessor()
     clean = [lib.solve(NOMINAL_SETPOINT).as_vector()]

@@ -25,7 +25,12 @@ from pathlib import Path
 from types import FrameType, TracebackType
 from typing import Any
 
-from lpre_plant.graph.publishers import INPUT_TOPICS, ForeignPublisher, PublisherWatch
+from lpre_plant.graph.publishers import (
+    DISCOVERY_SETTLE_S,
+    INPUT_TOPICS,
+    ForeignPublisher,
+    PublisherWatch,
+)
 
 __all__ = ["DROP_LINE", "FOREIGN_CHECK_S", "ForeignCheck", "GraphProcesses", "LogWaitTimeout",
            "RunStopped", "STOP_SIGNALS", "StopSignals", "signal_exit_code"]
@@ -95,6 +100,11 @@ class ForeignCheck:
         self.watch, self.fatal, self.say, self.period_s = watch, fatal, say, period_s
         self.named: set[ForeignPublisher] = set()
         self.next_s = 0.0
+
+    def settle_left_s(self) -> float:
+        """Seconds until the watch has seen the graph for DISCOVERY_SETTLE_S: a foreign
+        publisher that was there before the run is named by then."""
+        return 0.0 if self.watch is None else max(0.0, DISCOVERY_SETTLE_S - self.watch.age_s())
 
     def __call__(self, now_s: float | None = None) -> str | None:
         """Look now (or, with now_s, when period_s has passed since the last look);

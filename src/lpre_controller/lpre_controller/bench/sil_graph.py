@@ -356,8 +356,8 @@ def _watch(graph: GraphProcesses, run: SilRun, signals: StopSignals, t0: float,
             return why
         rc = plant.poll()
         if rc is not None:
-            if rc == 0:
-                return None
+            if rc == 0:  # a last look: a publisher discovered late still counts
+                return foreign()
             return f"plant exited with code {rc}; see {graph.log_path('plant')}"
         gone = graph.ended(exclude=("plant",))
         if gone is not None:
@@ -377,6 +377,22 @@ def _stop_failures(graph: GraphProcesses, codes_before: dict[str, int | None]) -
             return (f"{name} exited with code {p.returncode} when stopped; "
                     f"see {graph.log_path(name)}")
     return None
+
+
+def _settle_discovery(graph: GraphProcesses, signals: StopSignals,
+                      foreign: ForeignCheck) -> str | None:
+    """Before the plant starts: the launcher's watch has seen the graph long enough to
+    know a foreign publisher that was there before the launch (publishers.
+    DISCOVERY_SETTLE_S; the nodes' own start usually takes longer). Then a look: the
+    run's failure (foreign publisher, a node gone) or None."""
+    while (left := foreign.settle_left_s()) > 0.0:
+        signals.check()
+        gone = graph.ended()
+        if gone is not None:
+            return (f"{gone[0]} exited with code {gone[1]} before the run began; "
+                    f"see {graph.log_path(gone[0])}")
+        time.sleep(min(left, 0.05))
+    return foreign()
 
 
 def _run_graph(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag: Path,
@@ -401,7 +417,7 @@ def _run_graph(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag: 
         except RuntimeError as err:
             failure = str(err)
         if failure is None:
-            failure = foreign()
+            failure = _settle_discovery(graph, signals, foreign)
         if failure is None:
             gate.touch()
             if run.live_port is not None:

@@ -11,7 +11,9 @@ handlers (the launcher keeps its own), so a query costs well under a millisecond
 from __future__ import annotations
 
 import contextlib
+import math
 import os
+import time
 from collections.abc import Collection, Iterator, Mapping
 from dataclasses import dataclass
 from types import TracebackType
@@ -22,8 +24,18 @@ from rclpy.signals import SignalHandlerOptions
 
 from lpre_plant.graph import contract as itf
 
-__all__ = ["ForeignPublisher", "INPUT_TOPICS", "PublisherWatch", "UNKNOWN_NODE_NAME",
-           "foreign_publishers"]
+__all__ = ["DISCOVERY_SETTLE_S", "ForeignPublisher", "INPUT_TOPICS", "PublisherWatch",
+           "UNKNOWN_NODE_NAME", "foreign_publishers"]
+
+#: How long a new participant may take to see a publisher that was on the domain before
+#: it [s]. A participant that joins announces itself and the ones already there answer;
+#: when that answer is lost (seen on this 2-core machine while many processes start), it
+#: learns of them only at their next periodic announcement, every 3 s by Fast DDS's
+#: default (leaseDuration_announcementperiod, which a foreign participant keeps).
+#: scripts/bench_discovery.py (docs/benchmarks.md), 56 probes started 7 at a time after
+#: the publisher: the graph listed it within 2.0 s of the probe's creation on the quiet
+#: machine and 2.9 s while the test suite ran; 4 s is one period and a margin.
+DISCOVERY_SETTLE_S = 4.0
 
 #: The topics some node of the graph subscribes to (the others, /lpre/outputs and
 #: /lpre/controller_status, only the recorder hears): a foreign publisher on one of
@@ -99,6 +111,11 @@ class PublisherWatch:
         self.domain, self.env = domain, dict(env or {})
         self.context: rclpy.context.Context | None = None
         self.node: Node | None = None
+        self.created_s = math.inf
+
+    def age_s(self) -> float:
+        """Seconds since its participant was created (0 before)."""
+        return max(0.0, time.monotonic() - self.created_s)
 
     def __enter__(self) -> PublisherWatch:
         with _environment(self.env):
@@ -107,6 +124,7 @@ class PublisherWatch:
                        signal_handler_options=SignalHandlerOptions.NO)
             self.node = rclpy.create_node(self.NODE_NAME, context=self.context,
                                           start_parameter_services=False, enable_rosout=False)
+        self.created_s = time.monotonic()
         return self
 
     def foreign(self, topics: Collection[str] | None = None,
