@@ -32,7 +32,6 @@ outside the run or an impossible magnitude with one line
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
@@ -51,7 +50,7 @@ from lpre_controller.bench.operating_points import (
 from lpre_controller.bench.schedule import ScheduleError, ThrottleProfile
 from lpre_controller.errors import ScenarioError
 from lpre_plant.errors import ModelError
-from lpre_plant.model.faults import Faults, ValveStuck
+from lpre_plant.model.faults import Faults, ValveStuck, finite_number, nonnegative_time
 from lpre_plant.model.run_config import HANDOVER_S, RunConfig
 from lpre_plant.model.sensors import SensorSpec
 from lpre_plant.model.start_sequence import CONTINUOUS_PHASE_END_S
@@ -195,20 +194,13 @@ class Scenario:
 
 # --- reading ---------------------------------------------------------------------
 
-def _number(where: str, key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f"scenario {where}: {key}: expected a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ScenarioError(f"scenario {where}: {key}: expected a finite number, got {value!r}")
-    return v
-
-
-def _time(where: str, key: str, value: Any) -> float:
-    v = _number(where, key, value)
-    if v < 0.0:
-        raise ScenarioError(f"scenario {where}: {key}: a time must be >= 0 s, got {v}")
-    return v
+def _number(where: str, key: str, value: Any, *, time: bool = False) -> float:
+    """A finite number (a time: also >= 0 s), checked as a fault's are (faults.py), the
+    error `scenario WHERE: key: reason`."""
+    try:
+        return (nonnegative_time if time else finite_number)("", key, value)
+    except ModelError as err:
+        raise ScenarioError(f"scenario {where}: {err}") from None
 
 
 def _throttle(where: str, d: Any) -> tuple[ThrottleProfile, float]:
@@ -228,7 +220,7 @@ def _throttle(where: str, d: Any) -> tuple[ThrottleProfile, float]:
         if not isinstance(p, list) or len(p) != 2:
             raise ScenarioError(f"scenario {where}: throttle.points[{j}]: expected a pair "
                                 f"[t_s, p_CC_r], got {p!r}")
-        pairs.append((_time(where, f"throttle.points[{j}]", p[0]),
+        pairs.append((_number(where, f"throttle.points[{j}]", p[0], time=True),
                       _number(where, f"throttle.points[{j}]", p[1])))
     rate = _number(where, "throttle.rate_max_per_s", d.get("rate_max_per_s", _RATE_DEFAULT))
     if not rate > 0.0:
@@ -286,7 +278,7 @@ def scenario_from_mapping(d: Any, where: str = "<mapping>") -> Scenario:
         kw["start"] = d["start"]
     for key in ("handover_s", "t_start_s", "t_end_s"):
         if key in d:
-            kw[key] = _time(where, key, d[key])
+            kw[key] = _number(where, key, d[key], time=True)
     try:
         kw["faults"] = Faults.from_mapping(d.get("faults"))
         kw["sensors"] = SensorSpec.from_mapping(d.get("sensors"))

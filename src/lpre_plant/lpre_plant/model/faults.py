@@ -59,6 +59,8 @@ __all__ = [
     "LineBlockage",
     "GGIgnitionDelay",
     "ServoFaultSchedule",
+    "finite_number",
+    "nonnegative_time",
 ]
 
 #: The plant's fault channels, in the order of their run parameters (plant.py).
@@ -96,8 +98,9 @@ def _where(prefix: str, key: str) -> str:
     return f"{prefix}.{key}" if prefix else key
 
 
-def _number(prefix: str, key: str, value: Any) -> float:
-    """A finite float, or a one-line ModelError naming the key."""
+def finite_number(prefix: str, key: str, value: Any) -> float:
+    """A finite float, or a one-line ModelError naming the key (`prefix.key`; the key
+    alone for an empty prefix). Also the check of lpre_controller's scenario files."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ModelError(f"{_where(prefix, key)}: expected a number, got {value!r}")
     v = float(value)
@@ -106,8 +109,9 @@ def _number(prefix: str, key: str, value: Any) -> float:
     return v
 
 
-def _time(prefix: str, key: str, value: Any) -> float:
-    v = _number(prefix, key, value)
+def nonnegative_time(prefix: str, key: str, value: Any) -> float:
+    """A finite time >= 0 [s], or a one-line ModelError naming the key."""
+    v = finite_number(prefix, key, value)
     if v < 0.0:
         raise ModelError(f"{_where(prefix, key)}: a time must be >= 0 s, got {v}")
     return v
@@ -125,7 +129,7 @@ def _name(prefix: str, key: str, value: Any, choices: Sequence[str]) -> str:
 
 def _in_open_closed(prefix: str, key: str, value: Any, hi: float, why: str) -> float:
     """A number in (0, hi) (hi excluded), else a one-line error with the reason."""
-    v = _number(prefix, key, value)
+    v = finite_number(prefix, key, value)
     if not 0.0 < v < hi:
         raise ModelError(f"{_where(prefix, key)}: must be in (0, {hi:g}) ({why}), got {v}")
     return v
@@ -161,7 +165,7 @@ class ValveStuck(_Fault):
 
     def _check(self, prefix: str) -> None:
         object.__setattr__(self, "valve", _name(prefix, "valve", self.valve, VALVES))
-        object.__setattr__(self, "t_s", _time(prefix, "t_s", self.t_s))
+        object.__setattr__(self, "t_s", nonnegative_time(prefix, "t_s", self.t_s))
 
     def channels(self) -> tuple[str, ...]:
         return (f"stuck_{self.valve}",)
@@ -179,9 +183,9 @@ class ServoDegraded(_Fault):
 
     def _check(self, prefix: str) -> None:
         object.__setattr__(self, "valve", _name(prefix, "valve", self.valve, VALVES))
-        object.__setattr__(self, "t_s", _time(prefix, "t_s", self.t_s))
+        object.__setattr__(self, "t_s", nonnegative_time(prefix, "t_s", self.t_s))
         for key in ("bandwidth_factor", "rate_factor"):
-            v = _number(prefix, key, getattr(self, key))
+            v = finite_number(prefix, key, getattr(self, key))
             if not 0.0 < v <= 1.0:
                 raise ModelError(f"{_where(prefix, key)}: must be in (0, 1] (a degraded servo "
                                  f"is slower, never faster; 0 is a stuck valve), got {v}")
@@ -206,11 +210,11 @@ class TurbineEfficiencyLoss(_Fault):
 
     def _check(self, prefix: str) -> None:
         object.__setattr__(self, "turbine", _name(prefix, "turbine", self.turbine, _TURBINES))
-        object.__setattr__(self, "t_s", _time(prefix, "t_s", self.t_s))
+        object.__setattr__(self, "t_s", nonnegative_time(prefix, "t_s", self.t_s))
         object.__setattr__(self, "magnitude", _in_open_closed(
             prefix, "magnitude", self.magnitude, _TURBINE_LOSS_MAX,
             "a fraction of the efficiency; 1 is a turbine without power"))
-        object.__setattr__(self, "ramp_s", _time(prefix, "ramp_s", self.ramp_s))
+        object.__setattr__(self, "ramp_s", nonnegative_time(prefix, "ramp_s", self.ramp_s))
 
     def channels(self) -> tuple[str, ...]:
         sides = ("h", "o") if self.turbine == "both" else (self.turbine.lower(),)
@@ -229,11 +233,11 @@ class PumpHeadLoss(_Fault):
 
     def _check(self, prefix: str) -> None:
         object.__setattr__(self, "pump", _name(prefix, "pump", self.pump, _PUMPS))
-        object.__setattr__(self, "t_s", _time(prefix, "t_s", self.t_s))
+        object.__setattr__(self, "t_s", nonnegative_time(prefix, "t_s", self.t_s))
         object.__setattr__(self, "magnitude", _in_open_closed(
             prefix, "magnitude", self.magnitude, _PUMP_LOSS_MAX,
             "a scaled single-phase head map means nothing past half the head: breakdown"))
-        object.__setattr__(self, "ramp_s", _time(prefix, "ramp_s", self.ramp_s))
+        object.__setattr__(self, "ramp_s", nonnegative_time(prefix, "ramp_s", self.ramp_s))
 
     def channels(self) -> tuple[str, ...]:
         return (f"pump_head_{self.pump.lower()}",)
@@ -251,14 +255,14 @@ class LineBlockage(_Fault):
 
     def _check(self, prefix: str) -> None:
         object.__setattr__(self, "line", _name(prefix, "line", self.line, BLOCKABLE_LINES))
-        object.__setattr__(self, "t_s", _time(prefix, "t_s", self.t_s))
-        v = _number(prefix, "loss_factor", self.loss_factor)
+        object.__setattr__(self, "t_s", nonnegative_time(prefix, "t_s", self.t_s))
+        v = finite_number(prefix, "loss_factor", self.loss_factor)
         if not 1.0 < v <= _BLOCKAGE_FACTOR_MAX:
             raise ModelError(f"{_where(prefix, 'loss_factor')}: must be in (1, "
                              f"{_BLOCKAGE_FACTOR_MAX:g}] (a blockage only adds loss; past "
                              f"{_BLOCKAGE_FACTOR_MAX:g} the line is shut), got {v}")
         object.__setattr__(self, "loss_factor", v)
-        object.__setattr__(self, "ramp_s", _time(prefix, "ramp_s", self.ramp_s))
+        object.__setattr__(self, "ramp_s", nonnegative_time(prefix, "ramp_s", self.ramp_s))
 
     def channels(self) -> tuple[str, ...]:
         return (f"line_loss_{self.line.lower()}",)
@@ -272,7 +276,7 @@ class GGIgnitionDelay(_Fault):
     extra_delay_s: float
 
     def _check(self, prefix: str) -> None:
-        v = _number(prefix, "extra_delay_s", self.extra_delay_s)
+        v = finite_number(prefix, "extra_delay_s", self.extra_delay_s)
         if not 0.0 < v <= _GG_DELAY_MAX_S:
             raise ModelError(f"{_where(prefix, 'extra_delay_s')}: must be in (0, "
                              f"{_GG_DELAY_MAX_S:g}] s (later, the starter has burnt out), "

@@ -49,6 +49,14 @@ from lpre_plant.model import thermo
 from lpre_plant.model.faults import PLANT_FAULT_CHANNELS, Faults
 from lpre_plant.model.nlss import engine_scaling
 from lpre_plant.model.parameters import Engine, build_engine
+from lpre_plant.model.run_parameters import (
+    EVENT_PARAMETER_INDEX,
+    RUN_PARAMETER_NAMES,
+    fault_factors_function,
+    run_parameters,
+    smoothstep,
+    starter_flow,
+)
 from lpre_plant.model.scaling import STATE_NAMES
 from lpre_plant.model.smooth import safe_ratio, smooth_pos
 from lpre_plant.model.start_sequence import (
@@ -74,77 +82,6 @@ N_PLANT = len(PLANT_STATE_NAMES)
 _THRUST_COEFFICIENT_VAC = 1.92
 # Where each f_c state sits in the plant state (the "measured" state).
 _TO_FC = tuple(PLANT_STATE_NAMES.index(n) for n in STATE_NAMES)
-
-
-def _smoothstep(t, t0, t1):
-    """0 before t0, 1 after t1, C1 cubic in between (CasADi)."""
-    x = ca.fmin(ca.fmax((t - t0) / (t1 - t0), 0.0), 1.0)
-    return x * x * (3.0 - 2.0 * x)
-
-
-# The run parameters: what a seed changes in the plant (the starter, the plant
-# dispersions) and when the starter and the igniters were lit (NEVER_S until
-# their commands arrive). They are inputs of the compiled plant, not constants,
-# so one compiled tick serves every run of an engine design.
-RUN_PARAMETER_NAMES = (
-    "starter_ignition_s", "starter_burn_s", "starter_rise_s", "starter_tail_s",
-    "starter_peak_kg_s", "gg_ignition_s", "cc_ignition_s",
-    "pump_head_scale_h", "pump_head_scale_o", "line_loss_scale",
-    "cstar_efficiency_scale", "turbine_efficiency_scale",
-) + tuple(f"{ch}_fault_{part}" for ch in PLANT_FAULT_CHANNELS
-          for part in ("t_s", "ramp_s", "gain"))
-# The fault channels (faults.py) follow the twelve above, three entries each: onset,
-# ramp and gain g of the factor 1 + g s(t) (`_fault_factor`). Without a fault: onset
-# NEVER_S, ramp 0 and g = 0, so the factor is exactly 1 and the run bit-identical to
-# one of a plant that has no fault channels.
-_FAULT_BASE = 12
-# A step (ramp_s = 0) is a C1 ramp this short [s] [est: far below the 0.25 ms
-# Rosenbrock substep; a step at a grid time is then taken at that time].
-_FAULT_STEP_S = 1e-6
-
-
-#: Where the ignition time of each discrete command (EVENT_NAMES order) sits in theta.
-EVENT_PARAMETER_INDEX = tuple(RUN_PARAMETER_NAMES.index(n) for n in (
-    "starter_ignition_s", "gg_ignition_s", "cc_ignition_s"))
-
-
-def run_parameters(seq: StartSequence, disp: Dispersion,
-                   ignition_s: tuple[float, float, float] = (NEVER_S,) * 3,
-                   faults: Faults | None = None) -> np.ndarray:
-    """The run-parameter vector (RUN_PARAMETER_NAMES order) of a sequence's starter, a
-    dispersion, the ignition times (EVENT_NAMES order; default: not lit) and the
-    plant's faults (default: none)."""
-    gains = {} if faults is None else faults.plant_channel_gains()
-    channels = [gains.get(ch, (NEVER_S, 0.0, 0.0)) for ch in PLANT_FAULT_CHANNELS]
-    return np.array([
-        ignition_s[0], seq.starter_burn_s, seq.starter_rise_s, seq.starter_tail_s,
-        seq.starter_peak_kg_s, ignition_s[1], ignition_s[2],
-        disp.pump_head_scale[0], disp.pump_head_scale[1], disp.line_loss_scale,
-        disp.cstar_efficiency_scale, disp.turbine_efficiency_scale,
-        *(v for c in channels for v in c),
-    ], dtype=float)
-
-
-def fault_factors_function() -> ca.Function:
-    """CasADi Function (t, theta) -> the factor 1 + g s(t) of each fault channel
-    (PLANT_FAULT_CHANNELS order): s a C1 ramp from 0 at the onset to 1 at onset + ramp
-    (a step for ramp 0). Exactly 1 with g = 0 (no fault)."""
-    t = ca.SX.sym("t")
-    th = ca.SX.sym("theta", len(RUN_PARAMETER_NAMES))
-    out = []
-    for k in range(len(PLANT_FAULT_CHANNELS)):
-        i = _FAULT_BASE + 3 * k
-        t0, ramp, gain = th[i], th[i + 1], th[i + 2]
-        out.append(1.0 + gain * _smoothstep(t, t0, t0 + ca.fmax(ramp, _FAULT_STEP_S)))
-    return ca.Function("fault_factors", [t, th], [ca.vertcat(*out)])
-
-
-def _starter_flow(t, th):
-    t0, burn, rise, tail, peak = th[0], th[1], th[2], th[3], th[4]
-    t_end = t0 + burn
-    up = _smoothstep(t, t0, t0 + rise)
-    down = 1.0 - _smoothstep(t, t_end - tail, t_end)
-    return peak * up * down
 
 
 @dataclass(frozen=True)
@@ -266,15 +203,15 @@ def _plant_rhs_core(engine: Engine) -> ca.Function:
 
     # --- ignition and combustion gas ----------------------------------------
     rt_cold = ex.rt_cold_j_kg
-    ign_cc = _smoothstep(t, th[6], th[6] + ex.ignition_rise_s)
-    ign_gg = _smoothstep(t, th[5], th[5] + ex.ignition_rise_s)
+    ign_cc = smoothstep(t, th[6], th[6] + ex.ignition_rise_s)
+    ign_gg = smoothstep(t, th[5], th[5] + ex.ignition_rise_s)
     eta_cstar = ex.cstar_efficiency * th[10]
     mr_cc_in = safe_ratio(m_vco, m_vch, reg.ratio_kg_s)
     e_cc_in = rt_cold + ign_cc * (eta_cstar**2 * thermo.chamber_rt(mr_cc_in) - rt_cold)
     mr_gg_in = safe_ratio(m_vgo, m_vgh, reg.ratio_kg_s)
     t_gg_ad = ex.gg_temperature_efficiency * thermo.gg_temperature(mr_gg_in)
     e_gg_prop = rt_cold + ign_gg * (thermo.gg_gas_constant(mr_gg_in) * t_gg_ad - rt_cold)
-    m_st = _starter_flow(t, th)
+    m_st = starter_flow(t, th)
     e_st = float(thermo.gg_gas_constant(ex.starter_mr)) * ex.starter_temperature_k
     y_st = ex.starter_mr / (1.0 + ex.starter_mr)
 
