@@ -7,18 +7,24 @@ process group and a terminal's Ctrl-C reaches only the launcher, which then
 stops the graph in order (`GraphProcesses.stop_all`: SIGINT, SIGTERM, SIGKILL
 to each group). `StopSignals` turns SIGINT, SIGTERM and SIGHUP to the
 launcher into a flag the launcher's loops check, so a stop signal never
-interrupts the stopping itself and never prints a traceback.
+interrupts the stopping itself and never prints a traceback. A launcher killed
+by SIGKILL (or crashed) can stop nothing: every node also asks the kernel for a
+SIGTERM when the launcher dies (`stop_with_parent`, Linux), which it handles as
+any other stop.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import functools
 import json
 import os
 import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -33,7 +39,8 @@ from lpre_plant.graph.publishers import (
 )
 
 __all__ = ["DROP_LINE", "FOREIGN_CHECK_S", "ForeignCheck", "GraphProcesses", "LogWaitTimeout",
-           "RunStopped", "STOP_SIGNALS", "StopSignals", "signal_exit_code"]
+           "PR_SET_PDEATHSIG", "RunStopped", "STOP_SIGNALS", "StopSignals",
+           "parent_death_preexec", "signal_exit_code", "stop_with_parent"]
 
 #: Every node's last log line (node_support.run_node): its inputs' drops by topic and cause.
 DROP_LINE = re.compile(
@@ -49,6 +56,55 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 def signal_exit_code(signum: int) -> int:
     """The shell's code for a process ended by signum: 128 + its number (130, 143, 129)."""
     return 128 + int(signum)
+
+
+#: prctl(2)'s option (linux/prctl.h): the signal a process gets when its parent dies.
+PR_SET_PDEATHSIG = 1
+
+
+def stop_with_parent(parent_pid: int, prctl: Callable[..., int],
+                     sig: int = signal.SIGTERM) -> None:
+    """In a child between fork and exec (a Popen ``preexec_fn``): the kernel sends it
+    `sig` when its parent dies.
+
+    Why: the launcher stops its nodes itself on a stop signal, but SIGKILL (or a hard
+    crash) leaves it no time, and its nodes ran on as orphans (stopped only by their own
+    watchdogs, never before the plant has started). The setting survives exec, and a
+    node's SIGTERM is its normal stop (node_support.run_node). The parent may have died
+    before prctl ran: then the child has been reparented already and no signal will
+    come, so it exits at once (its parent is no longer `parent_pid`). The kernel sends
+    the signal when the *thread* that forked the child ends: start children from the
+    parent's main thread (`parent_death_preexec` sees to it). `prctl` is resolved in the
+    parent: the child loads no library (another of the parent's threads, a DDS one, may
+    have held the loader's lock at the fork).
+    """
+    prctl(PR_SET_PDEATHSIG, sig, 0, 0, 0)
+    if os.getppid() != parent_pid:
+        os._exit(signal_exit_code(sig))
+
+
+@functools.cache
+def _linux_prctl() -> Callable[..., int] | None:
+    """libc's prctl, in this process's symbols (None: not found)."""
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    prctl.argtypes = [ctypes.c_int, *[ctypes.c_ulong] * 4]
+    prctl.restype = ctypes.c_int
+    return prctl
+
+
+def parent_death_preexec(sig: int = signal.SIGTERM) -> Callable[[], None] | None:
+    """The ``preexec_fn`` that ties a child to the calling process (`stop_with_parent`),
+    or None, which does nothing: not Linux (no prctl), or not the main thread (the child
+    would be stopped when the calling thread ends, not the process)."""
+    if not sys.platform.startswith("linux"):
+        return None
+    prctl = _linux_prctl()
+    if prctl is None or threading.current_thread() is not threading.main_thread():
+        return None
+    return functools.partial(stop_with_parent, os.getpid(), prctl, sig)
 
 
 class LogWaitTimeout(RuntimeError):
@@ -151,6 +207,9 @@ class GraphProcesses:
 
     def start(self, name: str, module_or_script: list[str], params: dict[str, object],
               params_file: Path | None = None) -> None:
+        """Start process `name` (``python MODULE_OR_SCRIPT --ros-args ...``) in its own
+        session, tied to this process: it gets SIGTERM if the launcher dies
+        (`stop_with_parent`). Call it from the main thread."""
         ros = ["--ros-args"]
         if params_file is not None:
             ros += ["--params-file", str(params_file)]
@@ -160,7 +219,8 @@ class GraphProcesses:
         with open(self.log_path(name), "w") as log:  # the child keeps its own descriptor
             self.procs[name] = subprocess.Popen(cmd, env=self.env, stdout=log,
                                                 stderr=subprocess.STDOUT, cwd=self.cwd,
-                                                start_new_session=True)
+                                                start_new_session=True,
+                                                preexec_fn=parent_death_preexec())
         if self.pids_file is not None:
             self.pids_file.write_text(
                 json.dumps({n: p.pid for n, p in self.procs.items()}, indent=1))

@@ -61,6 +61,7 @@ from lpre_controller.bench.graph_processes import (
     LogWaitTimeout,
     RunStopped,
     StopSignals,
+    parent_death_preexec,
     signal_exit_code,
 )
 from lpre_controller.bench.operating_points import THROTTLE_END_S, Setpoint4, point_setpoint
@@ -434,12 +435,14 @@ def _run_graph(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag: 
 
 
 def _report(bag: Path, out: Path, root: Path, signals: StopSignals) -> int:
-    """scripts/report.py in its own session, stopped by PID on a stop signal (with the
-    run's faults, when it has any, so the plots mark their onsets)."""
+    """scripts/report.py in its own session, stopped by PID on a stop signal and by the
+    kernel if the launcher dies (with the run's faults, when it has any, so the plots
+    mark their onsets)."""
     faults = out / "faults.json"
     extra = ["--faults", str(faults)] if faults.exists() else []
     rep = subprocess.Popen([sys.executable, "scripts/report.py", str(bag), "--out", str(out),
-                            *extra], cwd=root, start_new_session=True)
+                            *extra], cwd=root, start_new_session=True,
+                           preexec_fn=parent_death_preexec())
     try:
         while rep.poll() is None:
             signals.check()
