@@ -5,8 +5,9 @@ python tests/helpers/graph_drive.py actuator OUT.json  - plays the plant (ticks)
 python tests/helpers/graph_drive.py conversion OUT.json - sends section commands,
     records the angle commands
 python tests/helpers/graph_drive.py plant OUT.json OPEN - plays the actuator and the
-    controller's sequence commands (every one given): holds the start angles, or opens VGH
-    by OPEN rad at once; records /lpre/outputs
+    controller's sequence commands (every one given) on each control instant's
+    /lpre/state_sampled: holds the start angles, or opens VGH by OPEN rad at once;
+    records /lpre/outputs
 Each drives a node started with t_start_s 1.5 (CFG, the continuous window).
 """
 
@@ -75,7 +76,9 @@ def drive_conversion(node, out: list) -> None:
 
 def drive_plant(node, out: list, open_rad: float) -> None:
     VectorInput(node, itf.TOPIC_OUTPUTS, lambda t, v: out.append([t, *v.tolist()]))
-    state = VectorInput(node, itf.TOPIC_STATE)
+    # the control instants drive a lockstep period, as the controller and the actuator do:
+    # the plant publishes the period's other states only after the next instant
+    state = VectorInput(node, itf.TOPIC_STATE_SAMPLED)
     pub = vector_publisher(node, itf.TOPIC_ANGLES)
     pub_events = vector_publisher(node, itf.TOPIC_SEQUENCE_EVENTS)
     servo, _ = servo_at_start(CFG)
@@ -87,10 +90,10 @@ def drive_plant(node, out: list, open_rad: float) -> None:
         rclpy.spin_once(node, timeout_sec=0.01)
         if state.t is not None:
             k = CFG.tick_index(state.t)
-            if k > done["k"]:
-                if CFG.is_control_tick(k):
-                    publish_vector(pub_events, state.t, np.ones(3), itf.TOPIC_SEQUENCE_EVENTS)
-                publish_vector(pub, state.t, alpha, itf.TOPIC_ANGLES)
+            if k > done["k"] and k < CFG.n_ticks:
+                publish_vector(pub_events, state.t, np.ones(3), itf.TOPIC_SEQUENCE_EVENTS)
+                for j in range(k, min(k + CFG.ticks_per_control, CFG.n_ticks)):
+                    publish_vector(pub, CFG.tick_time(j), alpha, itf.TOPIC_ANGLES)
                 done["k"] = k
 
 

@@ -1,7 +1,8 @@
 """Controller node: the start sequencer, then MPC, PID, LQR or open loop at 10 ms.
 
 Subscribes /lpre/reference (latched) and, once it holds a reference,
-/lpre/state; publishes /lpre/sequence_events, /lpre/valve_sections_cmd and
+/lpre/state_sampled (the plant's state at each control instant, sent before the
+period's other ticks); publishes /lpre/sequence_events, /lpre/valve_sections_cmd and
 /lpre/controller_status stamped with the state's time (the status's trailing
 reference_t is the stamp of the reference the step used, and phase says who
 commanded: the start sequencer or the closed loop).
@@ -13,7 +14,7 @@ closed-loop controller (parameter `controller`) is reset on the reference
 with the sequencer's last command and handed over (`bench.closed_loop.hand_over`),
 then steps on every control tick; the discrete commands keep being sent.
 
-* lockstep (default): it answers every /lpre/state stamped at a control tick.
+* lockstep (default): it answers every control instant's state, in order.
 * realtime: it samples the state stream on simulation time: at each 10 ms
   instant it steps once, with the newest state at or past that instant (the
   queue keeps only the newest). An instant passed without a step (the node
@@ -152,8 +153,10 @@ class ControllerNode(Node):
         return field in {f.name for f in dataclasses.fields(settings_class(kind))}
 
     def _state_rule(self) -> TickSequence:
-        cfg = self.config  # lockstep: every tick once, in order; realtime: any in the span
-        return TickSequence(cfg.t_start_s, cfg.tick_s, cfg.t_end_s,
+        # /lpre/state_sampled, lockstep: every control instant once, in order; realtime: any
+        # in the span
+        cfg = self.config
+        return TickSequence(cfg.t_start_s, cfg.control_period_s, cfg.t_end_s,
                             lockstep=self.mode == RunMode.LOCKSTEP)
 
     def on_set_parameters(self, params) -> SetParametersResult:
@@ -205,11 +208,11 @@ class ControllerNode(Node):
                                "re-linearised")
 
     def on_conversion_listening(self) -> None:
-        if self.mode == RunMode.LOCKSTEP:  # every state, each control tick answered
-            self.state_in = VectorInput(self, itf.TOPIC_STATE, self.on_state,
+        if self.mode == RunMode.LOCKSTEP:  # every control instant's state, each answered
+            self.state_in = VectorInput(self, itf.TOPIC_STATE_SAMPLED, self.on_state,
                                         rule=self._state_rule())
         else:  # sample() takes the newest state each 10 ms; a backlog would only age it
-            self.state_in = VectorInput(self, itf.TOPIC_STATE, latest_only=True,
+            self.state_in = VectorInput(self, itf.TOPIC_STATE_SAMPLED, latest_only=True,
                                         rule=self._state_rule())
 
     def on_state(self, t: float, x) -> None:
@@ -289,9 +292,9 @@ class ControllerNode(Node):
 
 
 def _serve(node: ControllerNode) -> None:
-    # the 1 kHz states are pumped, and the references (a throttle run's backlog is taken
+    # the sampled states are pumped, and the references (a throttle run's backlog is taken
     # at once, the newest applied); realtime samples the newest state after each take
-    spin_until(node, node.watchdog.stalled, {itf.TOPIC_STATE, itf.TOPIC_REFERENCE},
+    spin_until(node, node.watchdog.stalled, {itf.TOPIC_STATE_SAMPLED, itf.TOPIC_REFERENCE},
                after=node.sample if node.mode == RunMode.REALTIME else None)
     if node.watchdog.stalled():
         node.get_logger().info("the plant has left the graph (no /clock publisher)")

@@ -3,17 +3,21 @@
 It starts at t_start (the start command, t = 0, by default; a later t_start
 begins where the start sequence has brought the engine by then, replayed in
 process), waits until the graph is ready, then ticks: each tick it publishes
-/clock, /lpre/state and /lpre/outputs stamped t_k and advances to t_k+1 with
-the valve angles stamped t_k; at each control instant it first takes the
-start sequence's discrete commands stamped t_k (/lpre/sequence_events: the
-starter and the igniters light when their command comes, plus the engine's
-own delays). /lpre/state carries what the run's sensors measure
+/lpre/state stamped t_k (and at each control instant /lpre/outputs and
+/lpre/state_sampled, the controller's input, and /clock: every tick in
+realtime) and advances to t_k+1 with the valve angles stamped t_k; at each
+control instant it first takes the start sequence's discrete commands stamped
+t_k (/lpre/sequence_events: the starter and the igniters light when their
+command comes, plus the engine's own delays). /lpre/state carries what the run's sensors measure
 (`model.sensors`, parameter `sensors`); with sensors that are not ideal the
 true state goes on /lpre/state_true too, which the report scores. The run's
 faults (parameter `faults`) act in the compiled plant.
 
 * lockstep (default): it waits for those angles and commands; a tick that does
   not get them within input_timeout_s is an error naming the node and the tick.
+  A control instant's /lpre/state_sampled and /lpre/outputs go out first, the
+  /lpre/state of the ticks since the last instant and the instant's /clock after
+  them (`publish_tick`).
 * realtime: paced by the wall clock at realtime_factor; it uses the latest
   angles and commands it has.
 
@@ -25,6 +29,7 @@ from __future__ import annotations
 import os
 import sys
 import time
+from typing import Any
 
 from builtin_interfaces.msg import Time
 from rclpy.executors import SingleThreadedExecutor
@@ -63,7 +68,8 @@ class PlantNode(Node):
         self.mode = declare_run_mode(self)
         self.input_timeout_s = float(self.declare_parameter("input_timeout_s", 30.0).value)
         self.ready_timeout_s = float(self.declare_parameter("ready_timeout_s", 30.0).value)
-        self.state_subscribers = int(self.declare_parameter("ready_state_subscribers", 1).value)
+        # /lpre/state_sampled: the controller(s); the recorder and live view (extra) come on top
+        self.controllers = int(self.declare_parameter("ready_controllers", 1).value)
         self.realtime_factor = float(self.declare_parameter("realtime_factor", 1.0).value)
         # a launcher that starts the plant with the others (its imports and start-up off the
         # critical path) names a file it creates once the run may begin ("": no gate)
@@ -75,8 +81,10 @@ class PlantNode(Node):
         # which must hear every control instant from the first
         self.outputs_subscribers = int(
             self.declare_parameter("ready_outputs_subscribers", self.extra).value)
-        # realtime: the actuator steps its servo on /lpre/state, so it is one more
-        # listener there besides those ready_state_subscribers counts (controller, recorder)
+        # /lpre/state: the recorder (extra) unless told otherwise; realtime: the actuator
+        # too, which steps its servo on each state
+        self.state_subscribers = int(
+            self.declare_parameter("ready_state_subscribers", self.extra).value)
         self.state_subscribers += 1 if self.mode == RunMode.REALTIME else 0
         self.plant, servo, self.sensors = run_start(self.config)
         # /lpre/state is what the sensors measure; the true state goes on /lpre/state_true
@@ -88,6 +96,9 @@ class PlantNode(Node):
         self.pub_true = (vector_publisher(self, itf.TOPIC_STATE_TRUE) if self.publish_true
                          else None)
         self.pub_outputs = vector_publisher(self, itf.TOPIC_OUTPUTS)
+        self.pub_sampled = vector_publisher(self, itf.TOPIC_STATE_SAMPLED)
+        # lockstep: the ticks measured since the last control instant, published after it
+        self.unpublished: list[tuple[float, Any, Any]] = []
         self.angles: dict[int, object] = {}
         self.events: dict[int, object] = {}
         self.latest_angles = servo.alpha.copy()  # realtime: held until the actuator speaks
@@ -141,7 +152,8 @@ class PlantNode(Node):
             self._spin_until(lambda: os.path.exists(self.start_gate), float("inf"))
             self.get_logger().info("start gate open")
         ok = self._spin_until(
-            lambda: self.pub_state.get_subscription_count() >= self.state_subscribers
+            lambda: self.pub_sampled.get_subscription_count() >= self.controllers + self.extra
+            and self.pub_state.get_subscription_count() >= self.state_subscribers
             and self.pub_clock.get_subscription_count() >= self.extra
             and self.pub_outputs.get_subscription_count() >= self.outputs_subscribers
             and (self.pub_true is None or self.pub_true.get_subscription_count() >= self.extra)
@@ -153,16 +165,34 @@ class PlantNode(Node):
             self._spin_until(lambda: False, self.settle_s)  # let discovery settle both ways
         return ok
 
-    def publish_tick(self, t: float) -> None:
-        self.pub_clock.publish(Clock(clock=_stamp(t)))
+    def publish_tick(self, k: int) -> None:
+        """Tick k's state measured (in tick order, as the sensors need) and published.
+
+        A control instant's state goes out at once on /lpre/state_sampled, with
+        /lpre/outputs, for the controller and the throttle node. In lockstep the
+        ticks since the last control instant go out after it, in tick order, on
+        /lpre/state (and /lpre/state_true), and /clock once, at the newest of them:
+        the controller, conversion and actuator work on the instant while the plant
+        publishes the rest, instead of after it, and no node of a lockstep graph
+        reads the time between two instants (each vector carries its tick's stamp),
+        so a /clock per tick cost two processes a message each for nothing.
+        Realtime publishes /clock and the state at every tick."""
+        cfg = self.config
+        t = cfg.tick_time(k)
         x_true = self.plant.measured_state()
-        k = self.config.tick_index(t)
-        y = self.sensors.measure(self.config.first_tick + k, t, x_true)
-        publish_vector(self.pub_state, t, y, itf.TOPIC_STATE)
-        if self.pub_true is not None:
-            publish_vector(self.pub_true, t, x_true, itf.TOPIC_STATE_TRUE)
-        if self.config.is_control_tick(k):  # monitoring at 100 Hz
+        y = self.sensors.measure(cfg.first_tick + k, t, x_true)
+        self.unpublished.append((t, y, x_true))
+        control = cfg.is_control_tick(k)
+        if control:
+            publish_vector(self.pub_sampled, t, y, itf.TOPIC_STATE_SAMPLED)
             publish_vector(self.pub_outputs, t, self.plant.outputs(), itf.TOPIC_OUTPUTS)
+        if control or k == cfg.n_ticks or self.mode != RunMode.LOCKSTEP:
+            for t_j, y_j, x_j in self.unpublished:
+                publish_vector(self.pub_state, t_j, y_j, itf.TOPIC_STATE)
+                if self.pub_true is not None:
+                    publish_vector(self.pub_true, t_j, x_j, itf.TOPIC_STATE_TRUE)
+            self.pub_clock.publish(Clock(clock=_stamp(t)))
+            self.unpublished.clear()
 
     def run(self) -> int:
         """The continuous phase; returns the process exit code."""
@@ -170,7 +200,9 @@ class PlantNode(Node):
         cfg = self.config
         if not self.wait_until_ready():
             log.error(f"graph not ready after {self.ready_timeout_s} s: "
-                      f"{self.pub_state.get_subscription_count()} subscriber(s) on "
+                      f"{self.pub_sampled.get_subscription_count()} subscriber(s) on "
+                      f"{itf.TOPIC_STATE_SAMPLED} (need {self.controllers + self.extra}), "
+                      f"{self.pub_state.get_subscription_count()} on "
                       f"{itf.TOPIC_STATE} (need {self.state_subscribers}), "
                       f"{self.count_publishers(itf.TOPIC_ANGLES)} publisher(s) on "
                       f"{itf.TOPIC_ANGLES}")
@@ -181,7 +213,7 @@ class PlantNode(Node):
         for k in range(cfg.n_ticks + 1):
             t = cfg.tick_time(k)
             c0 = time.perf_counter()
-            self.publish_tick(t)
+            self.publish_tick(k)
             c1 = time.perf_counter()
             self.t_publish += c1 - c0
             if k == cfg.n_ticks:

@@ -40,10 +40,11 @@ def test_run_sil_nominal_mpc_writes_recording_kpis_and_plots(ros_env, tmp_path):
     # nothing lost: every message the graph published in the run is in the file, from
     # the start command on (the whole start-up through the graph)
     assert counts["/lpre/state"] == 3001  # every tick from 0 s to 3 s
-    assert counts["/clock"] == 3001
     assert counts["/lpre/valve_angles"] == 3000  # one per integrated tick
+    # the controller's input and the lockstep /clock: each control instant, t_end included
     for topic in ("/lpre/valve_sections_cmd", "/lpre/valve_angles_cmd",
-                  "/lpre/controller_status", "/lpre/outputs", "/lpre/sequence_events"):
+                  "/lpre/controller_status", "/lpre/outputs", "/lpre/sequence_events",
+                  "/lpre/state_sampled", "/clock"):
         assert counts[topic] == 301, topic  # every 10 ms, t_end included
     assert counts["/lpre/reference"] == 1
     assert "/lpre/state_true" not in counts  # ideal sensors: /lpre/state is the truth
@@ -185,7 +186,7 @@ def test_killing_a_node_stops_the_graph_and_keeps_the_recording(ros_env, tmp_pat
 
 def test_controller_replayed_from_a_recording_repeats_its_commands(ros_env, tmp_path):
     """Replay-in-the-loop: the controller node alone, fed the recorded reference and
-    states by the player, publishes the recorded commands."""
+    sampled states (/lpre/state_sampled) by the player, publishes the recorded commands."""
     from lpre_plant.recording.reader import read_vectors
 
     rec_dir = tmp_path / "rec"
@@ -212,8 +213,9 @@ def test_controller_replayed_from_a_recording_repeats_its_commands(ros_env, tmp_
         ref = py(ROOT / "scripts" / "replay.py", bag, "--topics", "/lpre/reference",
                  "--wait-for-subscribers", "1", "--wait-timeout-s", "30", "--linger-s", "2")
         assert ref.wait(60) == 0, ref.stdout.read()
-        play = py(ROOT / "scripts" / "replay.py", bag, "--topics", "/lpre/state",
-                  "--wait-for-subscribers", "2", "--wait-timeout-s", "30", "--rate", "0.5",
+        # the controller's input: the recorded states of the control instants
+        play = py(ROOT / "scripts" / "replay.py", bag, "--topics", "/lpre/state_sampled",
+                  "--wait-for-subscribers", "1", "--wait-timeout-s", "30", "--rate", "0.5",
                   "--start-delay-s", "0.5")
         assert play.wait(60) == 0, play.stdout.read()
         probe.wait(60)

@@ -1,7 +1,8 @@
-"""End to end: a foreign publisher on /lpre/state (a keyless peer sending well-formed false
-states for future ticks, and malformed ones) fails a lockstep `sil.py` run, naming it;
-with --allow-foreign-publishers the run is the clean run (same KPIs), its kpis.json
-counting what the nodes dropped. The clean run's status names the reference in force.
+"""End to end: a foreign publisher on /lpre/state_sampled (the controller's input: a
+keyless peer sending well-formed false states for future ticks, and malformed ones)
+fails a lockstep `sil.py` run, naming it; with --allow-foreign-publishers the run is
+the clean run (same KPIs), its kpis.json counting what the nodes dropped. The clean
+run's status names the reference in force.
 
 The intruder is on the domain before the launch, the case discovery is slowest for: a
 new participant may see it only at its next periodic announcement (3 s). The launcher
@@ -39,26 +40,26 @@ def _kpi_values(out: Path) -> dict:
 
 
 def test_a_foreign_publisher_fails_the_run_unless_allowed(ros_env, ros_processes, tmp_path):
-    intruder = ros_processes([HELPERS / "graph_hostile.py", "/lpre/state", "--period-s",
+    intruder = ros_processes([HELPERS / "graph_hostile.py", "/lpre/state_sampled", "--period-s",
                               "0.05"], ros_env)
     intruder.wait_for_line(lambda line: "intruder ready" in line, 30)
 
     refused = _sil(ros_env, tmp_path / "refused")
     assert refused.returncode == 1, refused.stdout + refused.stderr
-    assert "foreign publisher: /intruder publishes /lpre/state" in refused.stderr
+    assert "foreign publisher: /intruder publishes /lpre/state_sampled" in refused.stderr
     assert "the run failed: foreign publisher(s) on the graph's input topics" in refused.stderr
     assert "Traceback" not in refused.stdout + refused.stderr
     assert not (tmp_path / "refused" / "kpis.json").exists()
 
     allowed = _sil(ros_env, tmp_path / "allowed", "--allow-foreign-publishers")
     assert allowed.returncode == 0, allowed.stdout + allowed.stderr
-    assert "foreign publisher: /intruder publishes /lpre/state" in allowed.stderr
+    assert "foreign publisher: /intruder publishes /lpre/state_sampled" in allowed.stderr
     assert "the nodes dropped" in allowed.stdout
     doc = json.loads((tmp_path / "allowed" / "kpis.json").read_text())
-    state_drops = doc["dropped_messages"]["lpre_controller"]["/lpre/state"]
+    state_drops = doc["dropped_messages"]["lpre_controller"]["/lpre/state_sampled"]
     assert state_drops.get("unsigned", 0) > 0 and state_drops.get("bad code", 0) > 0
     # the recording holds the foreign messages; the report skipped them by their codes
-    skipped = doc["source"]["skipped_messages"]["/lpre/state"]
+    skipped = doc["source"]["skipped_messages"]["/lpre/state_sampled"]
     assert skipped.get("unsigned", 0) > 0 and skipped.get("bad code", 0) > 0
     stop(intruder)  # gone (by PID) before the clean run
 

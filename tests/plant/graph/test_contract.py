@@ -64,6 +64,7 @@ def test_registry_covers_every_vector_topic_with_its_qos():
         "/lpre/reference": itf.REFERENCE_NAMES,
         "/lpre/state": itf.STATE_NAMES,
         "/lpre/state_true": itf.STATE_NAMES,
+        "/lpre/state_sampled": itf.STATE_NAMES,
         "/lpre/sequence_events": itf.SEQUENCE_EVENT_NAMES,
         "/lpre/outputs": itf.OUTPUT_NAMES,
         "/lpre/valve_sections_cmd": itf.SECTION_NAMES,

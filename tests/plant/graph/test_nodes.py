@@ -59,8 +59,8 @@ def start_graph(start, env, tmp: Path, seed: int, controller: str = "mpc"):
     start(["-m", "lpre_plant.conversion_node", *params(extra_subscribers=1,
                                                         t_start_s=run["t_start_s"])], env)
     start(["-m", "lpre_plant.actuator_node", *params(extra_subscribers=1, **run)], env)
-    # subscribers of /lpre/state: controller, probe
-    plant = start(["-m", "lpre_plant.plant_node", *params(ready_state_subscribers=2, **run)], env)
+    # the controller listens to /lpre/state_sampled, the probe to /lpre/state
+    plant = start(["-m", "lpre_plant.plant_node", *params(ready_state_subscribers=1, **run)], env)
     return plant, probe, probe_out
 
 
@@ -142,7 +142,7 @@ def test_the_graph_equals_the_in_process_run_with_faults_and_noisy_sensors(
     ros_processes(["-m", "lpre_plant.actuator_node",
                    *params(extra_subscribers=1, **run_params)], ros_env)
     plant = ros_processes(["-m", "lpre_plant.plant_node",
-                           *params(ready_state_subscribers=2, **run_params)], ros_env)
+                           *params(ready_state_subscribers=1, **run_params)], ros_env)
     assert wait_exit(plant, 120) == 0, plant.transcript()
     assert wait_exit(probe, 10) == 0
     got = json.loads(probe_out.read_text())
@@ -230,7 +230,7 @@ def test_plant_outputs_respond_to_the_valve_angles(ros_processes, ros_env, tmp_p
     for i, open_rad in enumerate((0.0, 0.3)):
         env = ros_env if i == 0 else dict(ros_env)
         plant = ros_processes(["-m", "lpre_plant.plant_node", *params(
-            t_start_s=1.5, t_end_s=1.8, ready_state_subscribers=1)], env)
+            t_start_s=1.5, t_end_s=1.8, ready_state_subscribers=0)], env)
         drive = ros_processes([HELPERS / "graph_drive.py", "plant", tmp_path / f"p{i}.json",
                                str(open_rad)], env)
         assert wait_exit(plant, 90) == 0, plant.transcript()
@@ -245,7 +245,7 @@ def test_plant_outputs_respond_to_the_valve_angles(ros_processes, ros_env, tmp_p
 
 #: The topics of the keyed graph run with a hostile publisher each, and the node whose
 #: final line counts its drops (the probe, a keyed subscriber too, drops them as well).
-HOSTILE_TOPICS = {"/lpre/state": "controller", "/lpre/valve_angles": "plant",
+HOSTILE_TOPICS = {"/lpre/state_sampled": "controller", "/lpre/valve_angles": "plant",
                   "/lpre/reference": "controller", "/lpre/valve_sections_cmd": "conversion",
                   "/lpre/valve_angles_cmd": "actuator"}
 
@@ -268,8 +268,8 @@ def started_when(proc, text: str, timeout_s: float) -> None:
 @pytest.mark.slow
 def test_a_keyed_graph_drops_every_hostile_message_and_runs_the_clean_run(
         ros_processes, ros_env, tmp_path, in_process_runs):
-    """Hostile publishers on every input topic of the lockstep loop at once, /lpre/state,
-    /lpre/valve_angles, /lpre/reference, /lpre/valve_sections_cmd and
+    """Hostile publishers on every input topic of the lockstep loop at once,
+    /lpre/state_sampled, /lpre/valve_angles, /lpre/reference, /lpre/valve_sections_cmd and
     /lpre/valve_angles_cmd (false future ticks, duplicates, the past, forged codes, wrong
     size and labels, a label that is not UTF-8, NaN/Inf, 1e300 and 1e10 stamps): with the
     run's key the nodes drop and count them all (each receiving node's final line), and
@@ -296,7 +296,7 @@ def test_a_keyed_graph_drops_every_hostile_message_and_runs_the_clean_run(
                                    *params(extra_subscribers=1, **run)], env),
     }
     plant = nodes["plant"] = ros_processes(["-m", "lpre_plant.plant_node",
-                                            *params(ready_state_subscribers=2, **run)], env)
+                                            *params(ready_state_subscribers=1, **run)], env)
     assert wait_exit(plant, 240) == 0, plant.transcript()
     assert wait_exit(probe, 20) == 0
     assert json.loads(probe_out.read_text())["/lpre/state"], (

@@ -408,7 +408,7 @@ def _run_graph(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag: 
         _start_nodes(graph, run, params, bag, signals, Path(gate_dir) / "live")
         # the plant imports and builds meanwhile; it begins once the gate file exists
         graph.start("plant", ["-m", "lpre_plant.plant_node"],
-                    {**params, "ready_state_subscribers": 2 if run.record else 1,
+                    {**params,
                      "ready_outputs_subscribers": (1 if run.record else 0)
                      + (1 if run.throttle and not run.realtime else 0),
                      "start_gate": str(gate), "settle_s": PLANT_SETTLE_S},

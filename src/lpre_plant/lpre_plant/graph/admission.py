@@ -205,6 +205,7 @@ def _setpoint(v: np.ndarray) -> str | None:
 _RANGES: Mapping[str, RangeCheck] = {
     itf.TOPIC_STATE: _states,
     itf.TOPIC_STATE_TRUE: _states,
+    itf.TOPIC_STATE_SAMPLED: _states,
     itf.TOPIC_REFERENCE: _reference,
     itf.TOPIC_SECTIONS_CMD: _sections,
     itf.TOPIC_ANGLES_CMD: _angles,

@@ -62,6 +62,7 @@ __all__ = [
     "TOPIC_SEQUENCE_EVENTS",
     "TOPIC_SETPOINT",
     "TOPIC_STATE",
+    "TOPIC_STATE_SAMPLED",
     "TOPIC_STATE_TRUE",
     "VECTOR_TOPICS",
     "ControllerPhase",
@@ -171,6 +172,11 @@ TOPIC_SEQUENCE_EVENTS = "/lpre/sequence_events"
 #: The plant's true state (non-dimensional, STATE_NAMES), what the KPIs score; /lpre/state
 #: is what the sensors measure of it.
 TOPIC_STATE_TRUE = "/lpre/state_true"
+#: /lpre/state at the control instants only (the same messages' values), the controller's
+#: input: in lockstep the plant publishes it as soon as a control instant's state is
+#: integrated, before that period's other ticks go out on /clock and /lpre/state, so the
+#: controller, conversion and actuator work while the plant publishes them.
+TOPIC_STATE_SAMPLED = "/lpre/state_sampled"
 
 
 #: The node that publishes each topic (DESIGN.md "Topics"): the name its process gives
@@ -190,6 +196,7 @@ TOPIC_OWNERS: Mapping[str, tuple[str, ...]] = MappingProxyType({
     TOPIC_STATE: (OWNER_PLANT,),
     TOPIC_OUTPUTS: (OWNER_PLANT,),
     TOPIC_STATE_TRUE: (OWNER_PLANT,),
+    TOPIC_STATE_SAMPLED: (OWNER_PLANT,),
     TOPIC_SEQUENCE_EVENTS: (OWNER_CONTROLLER,),
     TOPIC_REFERENCE: (OWNER_PREPROC,),
     TOPIC_SECTIONS_CMD: (OWNER_CONTROLLER,),
@@ -267,6 +274,7 @@ VECTOR_TOPICS: Mapping[str, VectorTopic] = _registry(
         VectorTopic(TOPIC_REFERENCE, "reference", REFERENCE_NAMES, LATCHED_QOS),
         VectorTopic(TOPIC_STATE, "state", STATE_NAMES, DATA_QOS),
         VectorTopic(TOPIC_STATE_TRUE, "true state", STATE_NAMES, DATA_QOS),
+        VectorTopic(TOPIC_STATE_SAMPLED, "sampled state", STATE_NAMES, DATA_QOS),
         VectorTopic(TOPIC_SEQUENCE_EVENTS, "sequence events", SEQUENCE_EVENT_NAMES, DATA_QOS),
         VectorTopic(TOPIC_OUTPUTS, "outputs", OUTPUT_NAMES, DATA_QOS),
         VectorTopic(TOPIC_SECTIONS_CMD, "valve sections", SECTION_NAMES, DATA_QOS),

@@ -41,7 +41,8 @@ DISCOVERY_SETTLE_S = 4.0
 #: /lpre/controller_status, only the recorder hears): a foreign publisher on one of
 #: these can reach a node.
 INPUT_TOPICS: tuple[str, ...] = (itf.TOPIC_CLOCK, itf.TOPIC_SETPOINT, itf.TOPIC_REFERENCE,
-                                 itf.TOPIC_STATE, itf.TOPIC_SECTIONS_CMD, itf.TOPIC_ANGLES_CMD,
+                                 itf.TOPIC_STATE, itf.TOPIC_STATE_SAMPLED,
+                                 itf.TOPIC_SECTIONS_CMD, itf.TOPIC_ANGLES_CMD,
                                  itf.TOPIC_ANGLES, itf.TOPIC_SEQUENCE_EVENTS)
 
 
