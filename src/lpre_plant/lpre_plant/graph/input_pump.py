@@ -137,7 +137,8 @@ class InputPump:
 class LatestClock:
     """The latest simulation time on /clock, read when asked, never per tick.
 
-    A node on `use_sim_time` gets a /clock callback per plant tick (1 kHz);
+    A node on `use_sim_time` gets a /clock callback per publish (every control instant in
+    lockstep, every plant tick in realtime);
     a node that only needs the time now and then (the preprocessor stamping
     a reference) reads it here instead: the subscription sits on a helper
     node outside every executor, keeps the last sample, and `now_s()` takes it.

@@ -60,7 +60,7 @@ DEFAULT_TOPICS: tuple[str, ...] = (itf.TOPIC_CLOCK, *itf.VECTOR_TOPICS)
 #: The JSON channel of a vector topic with named fields is ``TOPIC + NAMED_SUFFIX``.
 NAMED_SUFFIX = "/named"
 #: Wall time between two broadcasts of the server time [s]: the app's playhead needs no
-#: more than a frame's worth (50 Hz); one broadcast per 1 kHz /clock would be wasted work.
+#: more than a frame's worth (50 Hz); one broadcast per /clock (1 kHz in realtime) would be waste.
 _TIME_PERIOD_S = 0.02
 #: The SDK's per-client queue of outgoing messages (its default is 1024): a lockstep burst
 #: of 1 kHz states to a slow client drops the oldest, never slows the run.
