@@ -203,6 +203,36 @@ def test_a_failed_process_is_reported_and_the_rest_are_stopped_by_pid(tmp_path):
     assert graph.procs["sleeper"].returncode != 0  # ended by the signal
 
 
+@pytest.mark.slow
+def test_a_node_hanging_after_its_final_line_is_killed_after_the_teardown_time(tmp_path):
+    """A node that has printed its final line and then hangs (in the middleware's teardown,
+    seen once in CI) is killed TEARDOWN_S later, not after the whole SIGINT grace; one that
+    has not said its last line yet gets the grace."""
+    from lpre_controller.bench.graph_processes import TEARDOWN_S
+
+    hang = ("import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+            "signal.signal(signal.SIGTERM, signal.SIG_IGN); print('ready:', flush=True); ")
+    graph = _graph(tmp_path)
+    graph.start("done", ["-c", hang + "print('[lpre_x] dropped 0 message(s) {}', flush=True); "
+                         "time.sleep(60)"], {})
+    graph.wait_for_log("done", "dropped 0", timeout_s=30.0)
+    assert graph.said_last_line("done")
+    t0 = time.monotonic()
+    graph.stop_all(grace_s=10.0)
+    took = time.monotonic() - t0
+    assert graph.procs["done"].returncode == -signal.SIGKILL
+    assert TEARDOWN_S <= took < TEARDOWN_S + 1.0
+
+    graph = _graph(tmp_path / "second")
+    graph.start("busy", ["-c", hang + "time.sleep(60)"], {})
+    graph.wait_for_log("busy", "ready:", timeout_s=30.0)
+    assert not graph.said_last_line("busy")
+    t0 = time.monotonic()
+    graph.stop_all(grace_s=2.0)
+    assert time.monotonic() - t0 >= 2.0 + 2.0  # SIGINT's grace, then SIGTERM's, then KILL
+    assert graph.procs["busy"].returncode == -signal.SIGKILL
+
+
 def test_a_process_that_ends_with_code_0_is_seen_as_ended(tmp_path):
     graph = _graph(tmp_path)
     graph.start("quits", ["-c", "pass"], {})

@@ -13,6 +13,7 @@ import pytest
 
 from lpre_controller.bench.closed_loop import run_closed_loop
 from lpre_controller.registry import build_controller
+from lpre_plant.graph.publishers import DISCOVERY_SETTLE_S
 from lpre_plant.model.run_config import RunConfig
 from rosproc import HELPERS, stop
 
@@ -295,8 +296,14 @@ def test_a_keyed_graph_drops_every_hostile_message_and_runs_the_clean_run(
         "actuator": ros_processes(["-m", "lpre_plant.actuator_node",
                                    *params(extra_subscribers=1, **run)], env),
     }
-    plant = nodes["plant"] = ros_processes(["-m", "lpre_plant.plant_node",
-                                            *params(ready_state_subscribers=1, **run)], env)
+    # the intruders were there first: a node may learn of one only at its next periodic
+    # announcement (publishers.DISCOVERY_SETTLE_S); the 0.12 s run begins after that, as
+    # the launcher's does, so that every node has heard its intruder
+    gate = tmp_path / "go"
+    plant = nodes["plant"] = ros_processes(["-m", "lpre_plant.plant_node", *params(
+        ready_state_subscribers=1, start_gate=str(gate), **run)], env)
+    time.sleep(DISCOVERY_SETTLE_S + 2.0)  # + the plant's own start (imports, participant)
+    gate.touch()
     assert wait_exit(plant, 240) == 0, plant.transcript()
     assert wait_exit(probe, 20) == 0
     assert json.loads(probe_out.read_text())["/lpre/state"], (

@@ -39,13 +39,17 @@ from lpre_plant.graph.publishers import (
 )
 
 __all__ = ["DROP_LINE", "FOREIGN_CHECK_S", "ForeignCheck", "GraphProcesses", "LogWaitTimeout",
-           "PR_SET_PDEATHSIG", "RunStopped", "STOP_SIGNALS", "StopSignals",
+           "PR_SET_PDEATHSIG", "TEARDOWN_S", "RunStopped", "STOP_SIGNALS", "StopSignals",
            "parent_death_preexec", "signal_exit_code", "stop_with_parent"]
 
 #: Every node's last log line (node_support.run_node): its inputs' drops by topic and cause.
 DROP_LINE = re.compile(
     r"^\[(?P<node>[^\]\s]+)\] dropped (?P<n>\d+) message\(s\) (?P<json>\{.*\})\s*$")
 
+#: How long a stopped node may take after its final line (its middleware's teardown:
+#: destroying the node, shutting rclpy down) [s]. Measured: 0.19 to 0.27 s (preprocessor,
+#: conversion, actuator alone, SIGINT; /tmp script of 2026-12-18); 1 s leaves a margin.
+TEARDOWN_S = 1.0
 #: Wall time between two looks for foreign publishers during the run [s].
 FOREIGN_CHECK_S = 1.0
 
@@ -231,16 +235,37 @@ class GraphProcesses:
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(proc.pid, sig)
 
-    def stop_all(self, grace_s: float = 5.0) -> None:
-        """Stop every process by its group, all at once: SIGINT, then SIGTERM, then SIGKILL."""
+    def said_last_line(self, name: str) -> bool:
+        """Whether process `name` has printed a node's final line (`DROP_LINE`, written by
+        node_support.run_node after all of its work: what is left is the middleware's
+        teardown)."""
+        log = self.log_path(name)
+        return log.exists() and any(
+            DROP_LINE.match(line) for line in log.read_text(errors="replace").splitlines())
+
+    def stop_all(self, grace_s: float = 5.0, teardown_s: float = TEARDOWN_S) -> None:
+        """Stop every process by its group, all at once: SIGINT, then SIGTERM, then SIGKILL.
+
+        A node that has printed its final line and is still there teardown_s later hangs
+        in the middleware's teardown (seen once in CI: 7 s, until the SIGTERM): it gets
+        SIGKILL then, which loses nothing of the run."""
         for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
-            alive = [p for p in self.procs.values() if p.poll() is None]
-            for p in alive:
+            alive = {n: p for n, p in self.procs.items() if p.poll() is None}
+            for p in alive.values():
                 self._signal(p, sig)
             deadline = time.monotonic() + wait
-            for p in alive:
-                with contextlib.suppress(subprocess.TimeoutExpired):
-                    p.wait(max(0.0, deadline - time.monotonic()))
+            last_line_at: dict[str, float] = {}
+            while alive and time.monotonic() < deadline:
+                now = time.monotonic()
+                for n, p in list(alive.items()):
+                    if p.poll() is not None:
+                        del alive[n]
+                    elif n not in last_line_at:
+                        if self.said_last_line(n):
+                            last_line_at[n] = now
+                    elif now - last_line_at[n] > teardown_s:
+                        self._signal(p, signal.SIGKILL)
+                time.sleep(0.02)
             if all(p.poll() is not None for p in self.procs.values()):
                 return
 
