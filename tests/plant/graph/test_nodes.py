@@ -344,10 +344,14 @@ def test_a_keyed_preprocessor_and_throttle_drop_hostile_setpoints_and_a_clock_go
                              "--period-s", "0.02"], env)
     hostile.wait_for_line(lambda s: "intruder ready" in s, 30)
     pre = ros_processes(["-m", "lpre_preproc.preproc_node"], env)
+    pre_started = time.monotonic()
     started_when(pre, "reference published", 60)
     thr = ros_processes(["-m", "lpre_controller.throttle_node", *params(
         profile=[0.0, 1.0, 0.3, 0.9], subscribers=2, mode="realtime")], env)
     started_when(thr, "ready: 2 subscriber(s)", 60)
+    # the intruder was there first: the preprocessor may learn of it only at its next
+    # periodic announcement (publishers.DISCOVERY_SETTLE_S) and the clock runs 0.6 s
+    time.sleep(max(0.0, DISCOVERY_SETTLE_S - (time.monotonic() - pre_started)))
     clock = ros_processes([HELPERS / "graph_clock.py", "--t-end-s", "0.6", "--back-s", "0.25",
                            "--subscribers", "2"], env)
     assert wait_exit(clock, 60) == 0, clock.transcript()
