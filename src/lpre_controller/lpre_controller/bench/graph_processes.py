@@ -235,13 +235,22 @@ class GraphProcesses:
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(proc.pid, sig)
 
+    def _last_drop_line(self, name: str) -> re.Match[str] | None:
+        """The last `DROP_LINE` in DIR/logs/NAME.log (None: none yet, or no log)."""
+        log = self.log_path(name)
+        if not log.exists():
+            return None
+        found = None
+        for line in log.read_text(errors="replace").splitlines():
+            if (m := DROP_LINE.match(line)) is not None:
+                found = m
+        return found
+
     def said_last_line(self, name: str) -> bool:
         """Whether process `name` has printed a node's final line (`DROP_LINE`, written by
         node_support.run_node after all of its work: what is left is the middleware's
         teardown)."""
-        log = self.log_path(name)
-        return log.exists() and any(
-            DROP_LINE.match(line) for line in log.read_text(errors="replace").splitlines())
+        return self._last_drop_line(name) is not None
 
     def stop_all(self, grace_s: float = 5.0, teardown_s: float = TEARDOWN_S) -> None:
         """Stop every process by its group, all at once: SIGINT, then SIGTERM, then SIGKILL.
@@ -312,13 +321,7 @@ class GraphProcesses:
         such line: killed) are left out."""
         out: dict[str, dict[str, dict[str, int]]] = {}
         for name in self.procs:
-            log = self.log_path(name)
-            if not log.exists():
-                continue
-            found = None
-            for line in log.read_text(errors="replace").splitlines():
-                if (m := DROP_LINE.match(line)) is not None:
-                    found = m
+            found = self._last_drop_line(name)
             if found is None or int(found["n"]) == 0:
                 continue
             try:
