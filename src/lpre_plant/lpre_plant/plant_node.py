@@ -31,7 +31,6 @@ import sys
 import time
 from typing import Any
 
-from builtin_interfaces.msg import Time
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -39,6 +38,7 @@ from rosgraph_msgs.msg import Clock
 from lpre_plant.graph import contract as itf
 from lpre_plant.graph.admission import TickSequence
 from lpre_plant.graph.input_pump import InputPump
+from lpre_plant.graph.wire import encode_clock
 from lpre_plant.graph.node_support import (
     EXIT_INTERRUPTED,
     VectorInput,
@@ -54,9 +54,9 @@ from lpre_plant.model.run_config import RunMode, run_start
 __all__ = ["PlantNode", "main"]
 
 
-def _stamp(t: float) -> Time:
-    ns = int(round(t * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+def _clock_bytes(t: float) -> bytes:
+    """The serialized /clock of simulation time t [s], to the nearest ns."""
+    return encode_clock(int(round(t * 1e9)))
 
 
 class PlantNode(Node):
@@ -191,7 +191,7 @@ class PlantNode(Node):
                 publish_vector(self.pub_state, t_j, y_j, itf.TOPIC_STATE)
                 if self.pub_true is not None:
                     publish_vector(self.pub_true, t_j, x_j, itf.TOPIC_STATE_TRUE)
-            self.pub_clock.publish(Clock(clock=_stamp(t)))
+            self.pub_clock.publish(_clock_bytes(t))
             self.unpublished.clear()
 
     def run(self) -> int:

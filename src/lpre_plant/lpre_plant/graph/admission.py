@@ -28,6 +28,7 @@ import numpy as np
 from lpre_plant.errors import MessageError
 from lpre_plant.graph import authentication as auth
 from lpre_plant.graph import contract as itf
+from lpre_plant.graph.wire import decode_vector
 from lpre_plant.model.valves import VALVE_SPECS, section_max
 
 __all__ = ["Cause", "TickSequence", "NonDecreasing", "StampRule", "Admission", "range_check_for",
@@ -240,7 +241,10 @@ class Admission:
         self.taken = 0
 
     def admit(self, msg: object) -> tuple[float, np.ndarray] | tuple[Cause, str]:
-        """``(t, vector)`` for a message to take, else ``(cause, detail)`` (counted)."""
+        """``(t, vector)`` for a message to take, else ``(cause, detail)`` (counted).
+
+        `msg` is a Float64MultiArray or its serialized bytes (a raw subscription's; bytes
+        that hold no Float64MultiArray are malformed)."""
         verdict = self._verdict(msg)
         if isinstance(verdict[0], Cause):
             cause = verdict[0]
@@ -251,6 +255,8 @@ class Admission:
 
     def _verdict(self, msg: object) -> tuple[float, np.ndarray] | tuple[Cause, str]:
         try:
+            if isinstance(msg, (bytes, bytearray, memoryview)):
+                msg = decode_vector(msg)
             t, v = itf.unpack(msg, self.names, topic=self.topic)
         except MessageError as err:
             text = str(err)

@@ -72,6 +72,7 @@ __all__ = [
     "label_for",
     "owners_of",
     "pack",
+    "packed_data",
     "qos_for",
     "unpack",
 ]
@@ -358,13 +359,15 @@ def _non_finite(values: np.ndarray, names: tuple[str, ...]) -> str:
     return ", ".join(f"{names[i]}={float(values[i])!r}" for i in bad)
 
 
-def pack(
+def packed_data(
     t: float, values: Sequence[float] | np.ndarray, names: Sequence[str]
-) -> Float64MultiArray:
-    """Build the message holding ``values`` (ordered as ``names``) at simulation time ``t`` [s].
+) -> tuple[str, array.array]:
+    """``(label, data)`` of the message holding ``values`` (ordered as ``names``) at
+    simulation time ``t`` [s]: ``data`` = ``[t, *values]`` as an ``array('d')``.
 
     Raises MessageError when the number of values does not match the names or
     when ``t`` or a value is not finite, so nothing malformed is ever sent.
+    `pack` builds the message object from it, `wire.encode_vector` its bytes.
     """
     names, label = _names_and_label(names)
     try:
@@ -387,6 +390,17 @@ def pack(
         bad = _non_finite(vector, names)
         if bad:
             raise MessageError(f"refusing to pack non-finite values: {bad}")
+    return label, data
+
+
+def pack(
+    t: float, values: Sequence[float] | np.ndarray, names: Sequence[str]
+) -> Float64MultiArray:
+    """Build the message holding ``values`` (ordered as ``names``) at simulation time ``t`` [s].
+
+    Raises MessageError as `packed_data`, so nothing malformed is ever sent.
+    """
+    label, data = packed_data(t, values, names)
     msg = Float64MultiArray()
     msg.layout.dim = [MultiArrayDimension(label=label, size=len(data), stride=len(data))]
     msg.layout.data_offset = 0

@@ -36,8 +36,9 @@ from std_msgs.msg import Float64MultiArray
 from lpre_plant.errors import ParameterError
 from lpre_plant.graph import contract as itf
 from lpre_plant.graph.admission import Admission, Cause, StampRule
-from lpre_plant.graph.authentication import run_key_from_env, sign
+from lpre_plant.graph.authentication import mac_label, message_code, run_key_from_env, sign
 from lpre_plant.graph.input_pump import InputPump
+from lpre_plant.graph.wire import encode_vector
 from lpre_plant.model.faults import Faults
 from lpre_plant.model.run_config import RunConfig, RunMode, parse_run_mode
 from lpre_plant.model.sensors import SensorSpec
@@ -105,7 +106,10 @@ class VectorInput:
         elif depth is not None:
             qos.depth = depth
         _inputs(node).append(self)
-        self.sub = node.create_subscription(Float64MultiArray, topic, self.on_message, qos)
+        # raw: the serialized bytes, read by the admission (graph.wire: cheaper than
+        # rclpy's message objects)
+        self.sub = node.create_subscription(Float64MultiArray, topic, self.on_message, qos,
+                                            raw=True)
 
     @property
     def rejected(self) -> int:
@@ -115,7 +119,9 @@ class VectorInput:
     def counts(self) -> dict[str, int]:
         return self.admission.counts()
 
-    def on_message(self, msg: Float64MultiArray) -> None:
+    def on_message(self, msg: bytes | Float64MultiArray) -> None:
+        """Check and take one message: its serialized bytes (what the subscription
+        delivers) or a message object."""
         verdict = self.admission.admit(msg)
         if isinstance(verdict[0], Cause):
             cause, detail = verdict
@@ -152,10 +158,14 @@ def drop_line(node: Node) -> str:
 
 class VectorPublisher:
     """A node's publisher of one vector topic; signs what it publishes when the node
-    holds the run's key (the code in the node's own name: authentication.sign)."""
+    holds the run's key (the code in the node's own name: authentication.sign).
+
+    `publish_values` sends the serialized bytes (graph.wire), the same bytes as a
+    signed message object sent by `publish`, at less CPU."""
 
     def __init__(self, node: Node, topic: str) -> None:
         self.topic = topic
+        self.names = itf.VECTOR_TOPICS[topic].names
         self.owner = node.get_name()
         self.key = node_key()
         self.pub = node.create_publisher(Float64MultiArray, topic,
@@ -165,6 +175,13 @@ class VectorPublisher:
         if self.key is not None:
             sign(msg, self.topic, self.owner, self.key)
         self.pub.publish(msg)
+
+    def publish_values(self, t: float, values: Sequence[float] | np.ndarray) -> None:
+        """Pack (MessageError for a malformed vector: nothing is sent), sign, publish."""
+        label, data = itf.packed_data(t, values, self.names)
+        code = None if self.key is None else mac_label(
+            self.owner, message_code(self.key, self.topic, self.owner, label, data))
+        self.pub.publish(encode_vector(label, data, code))
 
     def get_subscription_count(self) -> int:
         return self.pub.get_subscription_count()
@@ -206,8 +223,12 @@ def vector_publisher(node: Node, topic: str) -> VectorPublisher:
 
 
 def publish_vector(pub, t: float, values: Sequence[float] | np.ndarray, topic: str) -> None:
-    """Pack and publish (a `VectorPublisher` signs it when the node holds the key)."""
-    pub.publish(itf.pack(t, values, itf.VECTOR_TOPICS[topic].names))
+    """Pack and publish (a `VectorPublisher` signs it when the node holds the key and
+    sends its bytes; another publisher gets the message object)."""
+    if type(pub) is VectorPublisher and pub.topic == topic:
+        pub.publish_values(t, values)
+    else:
+        pub.publish(itf.pack(t, values, itf.VECTOR_TOPICS[topic].names))
 
 
 def _json_parameter(node: Node, name: str, default: str):

@@ -30,6 +30,7 @@ __all__ = [
     "STAMP_CAUSES",
     "decode_clock_ns",
     "decode_vector",
+    "decode_vector_fields",
     "decode_vector_message",
     "message_stamp",
     "message_time_ns",
@@ -122,6 +123,14 @@ def _vector_fields(
     data_offset = cursor.uint32()
     data = cursor.float64s().astype(np.float64, copy=True)
     return dims, data_offset, data
+
+
+def decode_vector_fields(
+    raw: bytes | memoryview,
+) -> tuple[list[tuple[str, int, int]], int, np.ndarray]:
+    """(dims as (label, size, stride), data_offset, data) of a serialized
+    Float64MultiArray in either byte order; MessageError as `decode_vector`."""
+    return _vector_fields(raw, labels=True)
 
 
 def decode_vector(raw: bytes | memoryview) -> tuple[str, np.ndarray]:
