@@ -15,16 +15,7 @@ Usage: scripts/bench_offset_free.py [--repeat 3]
 from __future__ import annotations
 
 from lpre_controller.bench.mpc_benchmark import offset_free_rows
-from lpre_plant.cli import arg_types
-
-
-def main() -> None:
-    ap = arg_types.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=arg_types.positive_int, default=3)
-    args = ap.parse_args()
-    for line in offset_free_rows(args.repeat):
-        print(line)
-
+from lpre_plant.cli.tables import repeat_table_main
 
 if __name__ == "__main__":
-    main()
+    repeat_table_main(__doc__.splitlines()[0], offset_free_rows)

@@ -7,6 +7,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
+from lpre_controller.bench import mpc_benchmark
 from lpre_controller.bench.mpc_benchmark import mpc_section, time_mpc_steps, write_mpc_section
 
 
@@ -64,3 +65,29 @@ def test_docs_writer_appends_a_missing_section(tmp_path):
     write_mpc_section("figures again", doc)
 
     assert doc.read_text() == "# Benchmarks\n\n## MPC\n\nfigures again\n"
+
+
+def test_a_gap_runs_before_every_closed_loop_step(monkeypatch):
+    """The gap's hook is called once per closed-loop step (150 from the hand-over at 1.5 s
+    to 3 s), and each step is timed twice, wall and CPU."""
+    calls = []
+    monkeypatch.setattr(mpc_benchmark, "SWEEP_BYTES", 8 * 1024)  # the hook, not its cost
+    real_gap = mpc_benchmark._gap
+
+    def counting_gap(kind, sweep):
+        hook = real_gap(kind, sweep)
+
+        def counted(k, t):
+            calls.append(t)
+            hook(k, t)
+        return counted
+    monkeypatch.setattr(mpc_benchmark, "_gap", counting_gap)
+    wall, cpu = mpc_benchmark.step_gap_times_ms("cache sweep")
+    assert len(calls) == wall.size == cpu.size == 150
+    assert calls[0] == pytest.approx(1.5) and np.all(np.diff(calls) > 0)
+    assert np.all(wall > 0.0) and np.all(cpu > 0.0)
+
+
+def test_an_unknown_gap_is_refused():
+    with pytest.raises(ValueError, match="gap must be one of"):
+        mpc_benchmark.step_gap_times_ms("nap")

@@ -1,6 +1,9 @@
-"""A benchmark script's end: the table on stdout and 0, or one line on stderr and 1."""
+"""A benchmark script's end: the table on stdout and 0, or one line on stderr and 1; a
+--repeat script's main."""
 
 from __future__ import annotations
+
+import sys
 
 import pytest
 
@@ -32,3 +35,20 @@ def test_any_other_error_is_not_swallowed():
 
     with pytest.raises(KeyError):
         print_rows(broken, (BenchFailed,))
+
+
+def test_repeat_table_main_passes_the_repeat_and_prints_each_line(monkeypatch, capsys):
+    from lpre_plant.cli.tables import repeat_table_main
+
+    monkeypatch.setattr(sys, "argv", ["bench", "--repeat", "4"])
+    repeat_table_main("a bench", lambda n: (f"| row {i} of {n} |" for i in range(2)))
+    assert capsys.readouterr().out == "| row 0 of 4 |\n| row 1 of 4 |\n"
+
+
+def test_repeat_table_main_refuses_a_repeat_below_one(monkeypatch, capsys):
+    from lpre_plant.cli.tables import repeat_table_main
+
+    monkeypatch.setattr(sys, "argv", ["bench", "--repeat", "0"])
+    with pytest.raises(SystemExit) as err:
+        repeat_table_main("a bench", lambda n: iter(()))
+    assert err.value.code == 2 and "--repeat" in capsys.readouterr().err

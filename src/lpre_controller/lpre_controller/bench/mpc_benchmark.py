@@ -16,7 +16,14 @@ puts them there.
 `offset_free_rows` times the configured MPC in the in-process closed loop at
 the three operating points (the start towards the point's u_r), once as
 configured and once with `offset_free` false, one BLAS thread.
+
+`step_gap_rows` times the same closed loop with something between the controller's
+steps: nothing but the loop's own ticks, a sleep or a busy spin as long as the rest of a
+10 ms period, or a pass over a buffer larger than the caches. The SIL graph's
+controller steps once per control period of wall time, after waiting for the plant
+(docs/benchmarks.md: why its in-graph step time is not the in-process one).
 """
+
 
 from __future__ import annotations
 
@@ -49,6 +56,9 @@ __all__ = [
     "write_mpc_section",
     "offset_free_step_times_ms",
     "offset_free_rows",
+    "GAPS",
+    "step_gap_times_ms",
+    "step_gap_rows",
 ]
 
 DT_S = 0.01
@@ -228,3 +238,75 @@ def offset_free_rows(repeat: int) -> Iterator[str]:
             ratio = f"{np.median(on) / np.median(off):.2f}" if flag == "on" else ""
             yield (f"| {name} | {flag} | {ts.size} | {np.median(ts):.3f} | "
                    f"{np.percentile(ts, 99):.3f} | {ts.max():.3f} | {ratio} |")
+
+
+#: What happens between two closed-loop steps in `step_gap_rows`.
+GAPS = ("none", "sleep", "spin", "cache sweep")
+#: The gap's length: a control period (10 ms) less the step and the loop's own ticks.
+GAP_S = 0.009
+#: The buffer swept by "cache sweep": larger than the last-level cache of the reference
+#: machine's cores (lscpu), so the step finds none of its data there.
+SWEEP_BYTES = 64 * 1024 * 1024
+
+
+def _gap(kind: str, sweep: np.ndarray | None) -> Any:
+    def before_step(_k: int, _t: float) -> None:
+        if kind == "sleep":
+            time.sleep(GAP_S)
+        elif kind == "spin":
+            end = time.perf_counter() + GAP_S
+            while time.perf_counter() < end:
+                pass
+        elif kind == "cache sweep":
+            assert sweep is not None
+            sweep[::8] += 1.0  # one write per 64-byte line
+    return None if kind == "none" else before_step
+
+
+def step_gap_times_ms(kind: str, setpoint: Sequence[float] = OPERATING_POINTS["nominal"]
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """(wall, CPU) [ms] of each closed-loop `MPCController.step` of one in-process run at
+    `setpoint` with `kind` (GAPS) before each step: the controller's own
+    `solve_time_ms`, and the thread's CPU time over the same call."""
+    if kind not in GAPS:
+        raise ValueError(f"gap must be one of {', '.join(GAPS)}, got {kind!r}")
+    x_r, u_r = reference_for(setpoint)
+    controller = build_controller("mpc", load_tuning("mpc"))
+    sweep = np.zeros(SWEEP_BYTES // 8) if kind == "cache sweep" else None
+    cpu_ms: list[float] = []
+    step = controller.step
+
+    def timed_step(x: np.ndarray, t: float) -> Any:
+        c0 = time.thread_time()
+        out = step(x, t)
+        cpu_ms.append(1e3 * (time.thread_time() - c0))
+        return out
+
+    controller.step = timed_step  # type: ignore[method-assign]
+    run = run_closed_loop(controller, x_r, u_r, RunConfig(start_sections=tuple(u_r)),
+                          before_step=_gap(kind, sweep))
+    wall = np.array([s.solve_time_ms for s, closed in zip(run.status, run.closed,
+                                                          strict=True) if closed])
+    return wall, np.array(cpu_ms)
+
+
+def step_gap_rows(repeat: int) -> Iterator[str]:
+    """The step-gap table (markdown): the gaps interleaved `repeat` times, one BLAS
+    thread; median and p99 of the wall and CPU time per step over every repeat."""
+    single_thread_numerics()
+    walls: dict[str, list[np.ndarray]] = {k: [] for k in GAPS}
+    cpus: dict[str, list[np.ndarray]] = {k: [] for k in GAPS}
+    for _ in range(repeat):
+        for kind in GAPS:
+            wall, cpu = step_gap_times_ms(kind)
+            walls[kind].append(wall)
+            cpus[kind].append(cpu)
+    base = float(np.median(np.concatenate(walls["none"])))
+    yield ("| between steps | steps | wall median [ms] | wall p99 [ms] | CPU median [ms] "
+           "| CPU p99 [ms] | wall median / none |")
+    yield "|---|---|---|---|---|---|---|"
+    for kind in GAPS:
+        w, c = np.concatenate(walls[kind]), np.concatenate(cpus[kind])
+        yield (f"| {kind} | {w.size} | {np.median(w):.3f} | {np.percentile(w, 99):.3f} | "
+               f"{np.median(c):.3f} | {np.percentile(c, 99):.3f} | "
+               f"{np.median(w) / base:.2f} |")
