@@ -1,12 +1,14 @@
 #!/usr/bin/env python3
-"""CPU per received message: rclpy's executor against the bench's InputPump.
+"""CPU per message: rclpy's executor against the bench's InputPump, message objects
+against the serialized bytes the graph's nodes send now.
 
-A publisher process sends N /lpre/state-sized Float64MultiArray messages at
-about 1 kHz (the plant's tick) to a subscriber process, once served by
-`SingleThreadedExecutor.spin_once` and once by
-`lpre_plant.graph.input_pump.InputPump`; the subscriber reports its process
-CPU time per message (`lpre_plant.graph.transport_benchmark`). This script
-runs both roles too (--role, hidden). Each pair runs on a reserved ROS domain.
+A publisher process sends N signed /lpre/state messages at about 1 kHz (the plant's
+tick) to a subscriber process that checks each as the nodes do; three ways, interleaved:
+message objects served by `SingleThreadedExecutor.spin_once`, message objects served by
+`lpre_plant.graph.input_pump.InputPump`, and the bytes of `lpre_plant.graph.wire` on
+both sides with the pump. The subscriber reports its process CPU time per message, the
+publisher its CPU per publish (`lpre_plant.graph.transport_benchmark`). This script runs
+both roles too (--role, hidden). Each pair runs on a reserved ROS domain.
 
 Usage: scripts/bench_transport.py [-n 3000] [--repeat 3]
 """
@@ -36,7 +38,7 @@ def main() -> int:
     ap.add_argument("--mode", choices=MODES, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.role == "pub":
-        publisher(args.n)
+        print(json.dumps(publisher(args.mode, args.n)), flush=True)
         return 0
     if args.role == "sub":
         print(json.dumps(subscriber(args.mode, args.n)), flush=True)
