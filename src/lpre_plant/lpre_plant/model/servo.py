@@ -22,6 +22,7 @@ its t_s. Without faults the servo is stepped exactly as before.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -69,6 +70,78 @@ class ServoParameters:
             raise ModelError(f"substep_s must be in (0, 1e-3] s, got {self.substep_s}")
 
 
+class _OpeningDelay:
+    """One valve's opening delay while it holds the valve on its seat: how long its
+    command has asked it to open so far [s]."""
+
+    __slots__ = ("asked_s", "delay_s", "held")
+
+    def __init__(self, delay_s: float) -> None:
+        self.asked_s = 0.0
+        self.delay_s = delay_s
+        self.held = True
+
+    def held_substeps(self, cmd: float, h: float, n: int) -> int:
+        """How many of the next n substeps h [s] under command cmd still hold the valve
+        on its seat (command 0); they come first. Counts the asking time as the 5-vector
+        step did, substep by substep (a substep during which the command has asked for
+        the delay already follows the command)."""
+        for j in range(n):
+            if cmd > 0.0:
+                self.asked_s = self.asked_s + h
+            if not self.asked_s < self.delay_s:
+                self.held = False
+                return j
+        return n
+
+
+def _within_stroke(cmd: float, a_max: float) -> float:
+    """The command clipped to the stroke [0, a_max] (np.clip's values)."""
+    if cmd < 0.0:
+        return 0.0
+    return a_max if cmd > a_max else cmd
+
+
+def _advance(a: float, r: float, cmd: float, h: float, m: int, k: float, c: float,
+             r_max: float, a_max: float) -> tuple[float, float]:
+    """One valve's angle a [rad] and rate r [rad/s] after m substeps h [s] of
+    r' = k (cmd - a) - c r (k = wn^2, c = 2 zeta wn) with the rate limit r_max and the
+    stroke [0, a_max], the coefficients and the command held over the m substeps.
+
+    Each operation is the one the 5-vector numpy step did, in its order, so the
+    result is the same to the bit; on Python floats a loop over the valves costs
+    about an eighth of numpy's per-call overhead on 5-vectors (the plant and the
+    actuator node step the servos every 1 ms tick). The fault-free and the faulty
+    step share it; written out in the fault-free one it would save ~0.7 us of its
+    ~7.5 us per 1 ms tick (measured), not worth a second copy of the loop.
+    """
+    r_min = -r_max
+    for _ in range(m):  # semi-implicit Euler: velocity first, then position
+        r = r + h * (k * (cmd - a) - c * r)
+        if r < r_min:
+            r = r_min
+        elif r > r_max:
+            r = r_max
+        a = a + h * r
+        if a < 0.0:  # at a stroke end the valve stops there
+            a, r = 0.0, 0.0
+        elif a > a_max:
+            a, r = a_max, 0.0
+    return a, r
+
+
+def _stuck(a: float, h: float, m: int, a_max: float) -> tuple[float, float]:
+    """`_advance` for a stuck valve: its rate is 0 after each substep's rate update, so
+    only the angle update a + h * 0 and the stroke bounds act."""
+    for _ in range(m):
+        a = a + h * 0.0
+        if a < 0.0:
+            a = 0.0
+        elif a > a_max:
+            a = a_max
+    return a, 0.0
+
+
 class ValveServo:
     """Five valve servos stepped in time; state: angles and angular velocities."""
 
@@ -76,15 +149,18 @@ class ValveServo:
                  opening_delay_s=None, faults: Faults | None = None) -> None:
         self.params = ServoParameters() if params is None else params
         n = len(VALVE_SPECS)
-        self.alpha = np.zeros(n) if alpha0 is None else self._check(alpha0, "alpha0").copy()
-        self.rate = np.zeros(n)
+        # the state as Python floats, which the substep loops work on (`alpha`, `rate`)
+        self._a = [0.0] * n if alpha0 is None else self._check(alpha0, "alpha0").tolist()
+        self._r = [0.0] * n
         delay = np.zeros(n) if opening_delay_s is None else self._check(
             opening_delay_s, "opening_delay_s")
         if np.any(delay < 0.0):
             raise ModelError(f"opening_delay_s: delays must be >= 0 s, got {delay}")
         self.opening_delay_s = delay.copy()
-        self._asked_s = np.zeros(n)  # how long each command has asked to open [s]
-        self._held = delay > 0.0  # valves still on their seat, waiting out their delay
+        # per valve its opening delay (None: no delay); the list None once every
+        # delay has acted, so that later steps skip them
+        waits = [_OpeningDelay(d) if d > 0.0 else None for d in delay.tolist()]
+        self._delay: list[_OpeningDelay | None] | None = waits if any(waits) else None
         if faults is not None and not isinstance(faults, Faults):
             raise ModelError(f"faults must be a Faults set, got {type(faults).__name__}")
         self.faults = Faults() if faults is None else faults
@@ -101,75 +177,95 @@ class ValveServo:
             raise ModelError(f"{what}: angles must be finite, got {v}")
         return v
 
+    @property
+    def alpha(self) -> np.ndarray:
+        """The valve angles [rad] (a new array; `reset` sets them)."""
+        return np.array(self._a)
+
+    @property
+    def rate(self) -> np.ndarray:
+        """The angular velocities [rad/s] (a new array; `reset` sets them)."""
+        return np.array(self._r)
+
     def reset(self, alpha, rate=None) -> None:
-        self.alpha = self._check(alpha, "alpha").copy()
-        self.rate = np.zeros_like(self.alpha) if rate is None else self._check(rate, "rate").copy()
+        self._a = self._check(alpha, "alpha").tolist()
+        self._r = [0.0] * len(self._a) if rate is None else self._check(rate, "rate").tolist()
 
     def step(self, alpha_cmd, dt: float, t: float | None = None) -> np.ndarray:
         """Advance by dt [s] holding the command, from the servo's clock (or from t [s]
         when given); returns the actual angles [rad]."""
-        cmd = np.clip(self._check(alpha_cmd, "alpha_cmd"), 0.0, self.params.alpha_max_rad)
+        cmd = self._command(alpha_cmd)
         if not dt > 0.0:
             raise ModelError(f"dt must be > 0 s, got {dt}")
         if t is not None:
             if not np.isfinite(t):
                 raise ModelError(f"t must be a finite time [s], got {t!r}")
             self.t = float(t)
+        p = self.params
+        n = max(1, math.ceil(dt / p.substep_s - 1e-9))
+        h = float(dt) / n
         if self._schedule is not None:
-            return self._step_with_faults(cmd, dt, self._schedule)
-        p = self.params
-        wn2 = p.natural_frequency_rad_s**2
-        c = 2.0 * p.damping * p.natural_frequency_rad_s
-        n = max(1, int(np.ceil(dt / p.substep_s - 1e-9)))
-        h = dt / n
-        a, r = self.alpha, self.rate
-        r_max, a_max = p.rate_max_rad_s, p.alpha_max_rad
-        # minimum(maximum()) is np.clip bit for bit, at a third of its cost on
-        # 5-vectors (the actuator node runs this 5 times a tick)
-        held = self._held.any()
-        for _ in range(n):  # semi-implicit Euler: velocity first, then position
-            c_eff = self._after_delay(cmd, h) if held else cmd
-            r = r + h * (wn2 * (c_eff - a) - c * r)
-            r = np.minimum(np.maximum(r, -r_max), r_max)
-            a = a + h * r
-            hit = (a < 0.0) | (a > a_max)
-            a = np.minimum(np.maximum(a, 0.0), a_max)
-            r = np.where(hit, 0.0, r)
-        self.alpha, self.rate = a, r
+            self._step_with_faults(cmd, h, n, self._schedule)
+        else:
+            # per valve one segment of n substeps at the nominal coefficients, or two
+            # while its opening delay holds it: on its seat (command 0), then released
+            k = p.natural_frequency_rad_s**2
+            c = 2.0 * p.damping * p.natural_frequency_rad_s
+            a, r = self._a, self._r
+            r_max, a_max = p.rate_max_rad_s.tolist(), p.alpha_max_rad.tolist()
+            delay = self._delay
+            for i in range(len(a)):
+                cmd_i = _within_stroke(cmd[i], a_max[i])
+                j = 0
+                wait = delay[i] if delay is not None else None
+                if wait is not None and wait.held:
+                    j = wait.held_substeps(cmd_i, h, n)
+                    a[i], r[i] = _advance(a[i], r[i], 0.0, h, j, k, c, r_max[i], a_max[i])
+                a[i], r[i] = _advance(a[i], r[i], cmd_i, h, n - j, k, c, r_max[i], a_max[i])
+        if self._delay is not None and not any(w is not None and w.held for w in self._delay):
+            self._delay = None  # every delay has acted
         self.t += dt
-        return a.copy()
+        return np.array(self._a)
 
-    def _step_with_faults(self, cmd: np.ndarray, dt: float,
-                          sch: ServoFaultSchedule) -> np.ndarray:
-        """`step` with the run's servo faults acting per substep (class docstring)."""
+    def _command(self, alpha_cmd) -> list[float]:
+        """The command as 5 floats, not yet clipped to the strokes; ModelError as
+        `_check` for a wrong size or non-finite angles."""
+        v = np.asarray(alpha_cmd, dtype=float).ravel()
+        cmd = v.tolist()
+        if len(cmd) != len(VALVE_SPECS) or not all(map(math.isfinite, cmd)):
+            self._check(v, "alpha_cmd")
+        return cmd
+
+    def _step_with_faults(self, cmd: list[float], h: float, n: int,
+                          sch: ServoFaultSchedule) -> None:
+        """`step` with the run's servo faults acting per substep (class docstring): each
+        valve's n substeps split into segments where its state (held by its opening
+        delay, degraded, stuck) is one, each stepped at its own coefficients."""
         p = self.params
-        n = max(1, int(np.ceil(dt / p.substep_s - 1e-9)))
-        h = dt / n
-        a, r = self.alpha, self.rate
-        a_max = p.alpha_max_rad
-        held = self._held.any()
-        for i in range(n):
-            ts = self.t + i * h
-            degraded = ts >= sch.degraded_from_s - _T_TOL_S
-            stuck = ts >= sch.stuck_from_s - _T_TOL_S
-            wn = p.natural_frequency_rad_s * np.where(degraded, sch.bandwidth_factor, 1.0)
-            r_max = p.rate_max_rad_s * np.where(degraded, sch.rate_factor, 1.0)
-            c_eff = self._after_delay(cmd, h) if held else cmd
-            r = r + h * (wn * wn * (c_eff - a) - 2.0 * p.damping * wn * r)
-            r = np.minimum(np.maximum(r, -r_max), r_max)
-            r = np.where(stuck, 0.0, r)
-            a = a + h * r
-            hit = (a < 0.0) | (a > a_max)
-            a = np.minimum(np.maximum(a, 0.0), a_max)
-            r = np.where(hit, 0.0, r)
-        self.alpha, self.rate = a, r
-        self.t += dt
-        return a.copy()
-
-    def _after_delay(self, cmd: np.ndarray, h: float) -> np.ndarray:
-        """The command the servo follows over the next substep h: a valve still held by
-        its opening delay is kept on its seat (0) until its command has asked it to
-        open for the delay; then it is released for good."""
-        self._asked_s = self._asked_s + np.where(self._held & (cmd > 0.0), h, 0.0)
-        self._held = self._held & (self._asked_s < self.opening_delay_s)
-        return np.where(self._held, 0.0, cmd)
+        a, r = self._a, self._r
+        r_max, a_max = p.rate_max_rad_s.tolist(), p.alpha_max_rad.tolist()
+        degraded_from = sch.degraded_from_s.tolist()
+        stuck_from = sch.stuck_from_s.tolist()
+        bandwidth, rate_factor = sch.bandwidth_factor.tolist(), sch.rate_factor.tolist()
+        ts = [self.t + j * h for j in range(n)]  # each substep's start [s]
+        for i in range(len(a)):
+            cmd_i = _within_stroke(cmd[i], a_max[i])
+            wait = self._delay[i] if self._delay else None
+            held = wait.held_substeps(cmd_i, h, n) if wait is not None and wait.held else 0
+            states = [(j < held, tj >= degraded_from[i] - _T_TOL_S,
+                       tj >= stuck_from[i] - _T_TOL_S) for j, tj in enumerate(ts)]
+            j = 0
+            while j < n:
+                m = 1
+                while j + m < n and states[j + m] == states[j]:
+                    m += 1
+                on_seat, degraded, stuck = states[j]
+                if stuck:
+                    a[i], r[i] = _stuck(a[i], h, m, a_max[i])
+                else:
+                    wn = p.natural_frequency_rad_s * (bandwidth[i] if degraded else 1.0)
+                    a[i], r[i] = _advance(a[i], r[i], 0.0 if on_seat else cmd_i, h, m,
+                                          wn * wn, 2.0 * p.damping * wn,
+                                          r_max[i] * (rate_factor[i] if degraded else 1.0),
+                                          a_max[i])
+                j += m

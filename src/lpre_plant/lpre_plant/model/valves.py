@@ -13,7 +13,8 @@ its non-dimensional section u = A / A_nominal (seed paper Sec. 3; forms from
 
 `section()` accepts floats, numpy arrays or CasADi symbols (the plant uses it
 symbolically); `angle()` is its exact inverse on numpy input (closed forms for
-butterfly and hot-gas valve, bisection to machine precision for the ball).
+butterfly and hot-gas valve, Newton's method to machine precision for the ball);
+`angles_from_sections` does the same on Python floats for one command.
 """
 
 from __future__ import annotations
@@ -119,32 +120,107 @@ def section(spec: ValveSpec, alpha):
     return spec.opening(alpha) * spec.u_max
 
 
+# Per-valve constants of the inverse, computed once: `u_max` evaluates the
+# characteristic, and the conversion runs every control period.
+_U_MAX: tuple[float, ...] = tuple(s.u_max for s in VALVE_SPECS)
+_ALPHA_MAX: tuple[float, ...] = tuple(s.alpha_max_rad for s in VALVE_SPECS)
+_HOT_GAS_SPAN = (1.0 + _HOT_GAS_EPS) ** _HOT_GAS_EXPONENT - _HOT_GAS_EPS**_HOT_GAS_EXPONENT
+_HOT_GAS_OFFSET = _HOT_GAS_EPS**_HOT_GAS_EXPONENT
+_SECTION_TOL = 1e-12  # sections this far outside [0, u_max] are rounding, not errors
+
+# The ball valve's inverse: f(x) = x - sin(pi x)/pi = a on [0, 1].
+#
+# f is increasing and convex on [0, 1] (f' = 1 - cos(pi x) >= 0, f'' = pi sin(pi x)
+# >= 0), so Newton's method started at or above the root falls monotonically
+# onto it: no bracketing needed (Newton replaced 60 bisections: the conversion
+# node runs this every 10 ms). The start is an upper bound of the root that
+# stays close to it even where the root is triple (a -> 0): f >= (pi^2 x^3 / 6)
+# (1 - (pi x)^2 / 20) on [0, 1] (an alternating series with decreasing terms), so
+# x_hi = (12 a / pi^2)^(1/3) has f(x_hi) >= 2 a (1 - (pi x_hi)^2 / 20) >= a while
+# x_hi <= sqrt(10)/pi; above 1 the start is 1 (f(1) = 1 >= a). x_hi is within
+# 2^(1/3) of the root, so Newton needs 6 steps at most over [0, 1], at any a
+# down to 1e-300 (started at 1, the triple root made convergence linear: 28
+# steps at a = 1e-12, and the old cap of 200 stopped short below a ~ 1e-102).
+# Both f and f' lose their digits to cancellation at small x: f' is written
+# 2 sin^2(pi x / 2), and f below x = 0.4 by its Taylor series, nested in
+# y = (pi x)^2, to x^19: the first omitted term is 7e-18 of f at x = 0.4, and
+# above 0.4 the direct form's rounding (~1e-16 of x) moves a Newton step by
+# under 4e-16 of x (f' >= 0.69 there), below the stopping tolerance. (With the
+# direct form down to x = 0.05 and a series to x^9 below it, f carried errors of
+# up to ~6e-14 of itself on either side of x = 0.05 (the series' truncation
+# below, cancellation above): x came out up to ~130 ulp off the root there, and
+# for a in ~2e-4..8e-3 Newton never met the 1e-15 test and ran its 200 steps.)
+_BALL_SERIES_BELOW = 0.4
+_BALL_START = 12.0 / math.pi**2
+_BALL_STEP_TOL = 1e-15  # a step below 1e-15 of x: converged to the last bits
+# 6 steps suffice over [0, 1] (tests/plant/model/test_valves.py counts them); the
+# cap only bounds the loop should that bound ever fail.
+_BALL_MAX_STEPS = 50
+
+
+def _ball_series(px):
+    """pi f(x) from px = pi x by the series (notes above); floats or numpy arrays."""
+    y = px * px
+    return px**3 / 6.0 * (1.0 - y / 20.0 * (1.0 - y / 42.0 * (1.0 - y / 72.0 * (
+        1.0 - y / 110.0 * (1.0 - y / 156.0 * (1.0 - y / 210.0 * (1.0 - y / 272.0 * (
+            1.0 - y / 342.0))))))))
+
+
+def _ball_inverse(a: float, max_steps: int = _BALL_MAX_STEPS) -> float:
+    """x in [0, 1] with f(x) = a for the ball valve, a in [0, 1] (Newton, notes above)."""
+    if not a > 0.0:
+        return 0.0
+    x = min(1.0, math.cbrt(_BALL_START * a))
+    for _ in range(max_steps):
+        px = math.pi * x
+        f = (_ball_series(px) / math.pi if x < _BALL_SERIES_BELOW
+             else x - math.sin(px) / math.pi) - a
+        s = math.sin(0.5 * px)
+        slope = 2.0 * s * s
+        step = f / slope if slope > 0.0 else 0.0
+        x = max(x - step, 0.0)
+        if abs(step) <= _BALL_STEP_TOL * max(x, 1e-300):
+            break
+    return x
+
+
+def _butterfly_inverse(a: float) -> float:
+    return math.acos(1.0 - a) / (0.5 * math.pi)
+
+
+def _hot_gas_inverse(a: float) -> float:
+    return (a * _HOT_GAS_SPAN + _HOT_GAS_OFFSET) ** (1.0 / _HOT_GAS_EXPONENT) - _HOT_GAS_EPS
+
+
+_SCALAR_INVERSE = {"butterfly": _butterfly_inverse, "ball": _ball_inverse,
+                   "hot_gas": _hot_gas_inverse}
+_INVERSE_BY_VALVE = tuple(_SCALAR_INVERSE[s.kind] for s in VALVE_SPECS)
+
+
 def _invert_opening(spec: ValveSpec, a: np.ndarray) -> np.ndarray:
-    """x in [0, 1] with opening(x * alpha_max) = a, a in [0, 1]."""
+    """x in [0, 1] with opening(x * alpha_max) = a, a in [0, 1] (numpy; the same
+    operations as the scalar inverses above, element by element)."""
     if spec.kind == "butterfly":
         return np.arccos(1.0 - a) / (0.5 * math.pi)
     if spec.kind == "hot_gas":
-        e, k = _HOT_GAS_EPS, _HOT_GAS_EXPONENT
-        return (a * ((1.0 + e) ** k - e**k) + e**k) ** (1.0 / k) - e
-    # Ball: f(x) = x - sin(pi x)/pi = a. f is increasing and convex on [0, 1]
-    # (f' = 1 - cos(pi x) >= 0, f'' = pi sin(pi x) >= 0), so Newton's method
-    # started at x = 1 (f(1) = 1 >= a) falls monotonically onto the root: no
-    # bracketing needed. Near a = 0 the root is triple and convergence only
-    # linear, hence the iteration cap; a few steps suffice at working openings
-    # (this replaced 60 bisections: the conversion node runs it every 10 ms).
-    # Both f and f' lose their digits to cancellation at small x: f' is
-    # written 2 sin^2(pi x / 2), and f below x = 0.05 by its Taylor series to
-    # x^9 (the next term is below 1e-13 of f there).
-    x = np.where(a > 0.0, 1.0, 0.0)
-    for _ in range(200):
-        px = math.pi * x
-        series = px**3 / 6.0 * (1.0 - px**2 / 20.0 * (1.0 - px**2 / 42.0 * (1.0 - px**2 / 72.0)))
-        f = np.where(x < 0.05, series / math.pi, x - np.sin(px) / math.pi) - a
-        slope = 2.0 * np.sin(0.5 * px) ** 2
-        step = np.where(slope > 0.0, f / np.where(slope > 0.0, slope, 1.0), 0.0)
-        x = np.maximum(x - step, 0.0)
-        if np.all(np.abs(step) <= 1e-15 * np.maximum(x, 1e-300)):
+        return (a * _HOT_GAS_SPAN + _HOT_GAS_OFFSET) ** (1.0 / _HOT_GAS_EXPONENT) - _HOT_GAS_EPS
+    # Ball: `_ball_inverse` on every element. An element that has converged is
+    # frozen, so each one takes the scalar iteration's steps and no others.
+    a = np.asarray(a, dtype=float)
+    x = np.where(a > 0.0, np.minimum(1.0, np.cbrt(_BALL_START * a)), 0.0)
+    active = a > 0.0
+    for _ in range(_BALL_MAX_STEPS):
+        if not active.any():
             break
+        px = math.pi * x
+        f = np.where(x < _BALL_SERIES_BELOW, _ball_series(px) / math.pi,
+                     x - np.sin(px) / math.pi) - a
+        s = np.sin(0.5 * px)
+        slope = 2.0 * s * s
+        step = np.where(slope > 0.0, f / np.where(slope > 0.0, slope, 1.0), 0.0)
+        x_new = np.maximum(x - step, 0.0)
+        x = np.where(active, x_new, x)
+        active = active & ~(np.abs(step) <= _BALL_STEP_TOL * np.maximum(x_new, 1e-300))
     return x
 
 
@@ -157,7 +233,7 @@ def angle(spec: ValveSpec, u) -> np.ndarray:
     u = np.asarray(u, dtype=float)
     if not np.all(np.isfinite(u)):
         raise ModelError(f"valve {spec.name}: section must be finite, got {u}")
-    tol = 1e-12
+    tol = _SECTION_TOL
     if np.any(u < -tol) or np.any(u > spec.u_max + tol):
         raise ModelError(
             f"valve {spec.name}: section {np.ravel(u)} outside 0..{spec.u_max:.4f}"
@@ -191,6 +267,24 @@ def angles_from_sections(u, clamp: bool = False) -> np.ndarray:
     u = np.asarray(u, dtype=float)
     if u.shape[-1] != len(VALVE_SPECS):
         raise ModelError(f"expected {len(VALVE_SPECS)} valve sections, got {u.shape[-1]}")
+    if u.ndim == 1:
+        # One command (the conversion node's and the runners' case, every control
+        # period): `angle` valve by valve on Python floats, ~1/30 of its cost on
+        # numpy 0-d arrays (docs/model.md). Input `angle` would refuse goes on to
+        # the numpy path below, which raises its errors.
+        out = []
+        for v, u_max, alpha_max, inverse in zip(u.tolist(), _U_MAX, _ALPHA_MAX,
+                                                _INVERSE_BY_VALVE, strict=True):
+            if not math.isfinite(v):
+                break
+            if clamp:
+                v = min(max(v, 0.0), u_max)
+            elif v < -_SECTION_TOL or v > u_max + _SECTION_TOL:
+                break
+            x = inverse(min(max(v / u_max, 0.0), 1.0))
+            out.append(min(max(x, 0.0), 1.0) * alpha_max)  # the clip of `angle`
+        else:
+            return np.array(out)
     if clamp:
         if not np.all(np.isfinite(u)):
             raise ModelError("valve sections must be finite")
