@@ -38,7 +38,6 @@ from rosgraph_msgs.msg import Clock
 from lpre_plant.graph import contract as itf
 from lpre_plant.graph.admission import TickSequence
 from lpre_plant.graph.input_pump import InputPump
-from lpre_plant.graph.wire import encode_clock
 from lpre_plant.graph.node_support import (
     EXIT_INTERRUPTED,
     VectorInput,
@@ -49,6 +48,7 @@ from lpre_plant.graph.node_support import (
     run_node,
     vector_publisher,
 )
+from lpre_plant.graph.wire import encode_clock
 from lpre_plant.model.run_config import RunMode, run_start
 
 __all__ = ["PlantNode", "main"]

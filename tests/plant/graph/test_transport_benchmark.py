@@ -1,5 +1,5 @@
 """The transport benchmark's roles refuse a way of sending they do not know, before they
-touch ROS; its table names every way (the figures themselves come from scripts/bench_transport.py)."""
+touch ROS; its table names every way (the figures come from scripts/bench_transport.py)."""
 
 from __future__ import annotations
 
@@ -27,4 +27,5 @@ def test_the_table_has_a_row_per_mode_and_the_ratios(monkeypatch):
     rows = tb.transport_rows(["x"], 100, 2)
     assert seen == list(tb.MODES) * 2  # interleaved
     assert "| serialized bytes (graph.wire), InputPump | 150 us | 110 us |" in rows
-    assert rows[-1] == "| executor / pump, pump / wire (subscriber) | 2.0, 1.33 | pump / wire 1.45 |"
+    assert rows[-1] == ("| executor / pump, pump / wire (subscriber) | 2.0, 1.33 | "
+                        "pump / wire 1.45 |")

@@ -282,9 +282,10 @@ def step_gap_times_ms(kind: str, setpoint: Sequence[float] = OPERATING_POINTS["n
         cpu_ms.append(1e3 * (time.thread_time() - c0))
         return out
 
-    controller.step = timed_step  # type: ignore[method-assign]
+    controller.step = timed_step
     run = run_closed_loop(controller, x_r, u_r, RunConfig(start_sections=tuple(u_r)),
                           before_step=_gap(kind, sweep))
+    assert run.closed is not None  # run_closed_loop marks the closed-loop steps
     wall = np.array([s.solve_time_ms for s, closed in zip(run.status, run.closed,
                                                           strict=True) if closed])
     return wall, np.array(cpu_ms)

@@ -115,7 +115,7 @@ def encode_vector(label: str, data: array.array, code_label: str | None = None) 
     return out + data.tobytes()
 
 
-def _string(raw: bytes | memoryview, offset: int) -> tuple[str, int]:
+def _string(raw: bytes | bytearray | memoryview, offset: int) -> tuple[str, int]:
     """(text, offset after it and its padding) of the CDR string at `offset`."""
     if offset + 4 > len(raw):
         raise MessageError(f"Float64MultiArray: ends at byte {len(raw)} inside a label")
@@ -131,7 +131,7 @@ def _string(raw: bytes | memoryview, offset: int) -> tuple[str, int]:
     return text, end + (-(end - 4) % 4)
 
 
-def decode_vector(raw: bytes | memoryview) -> WireVector:
+def decode_vector(raw: bytes | bytearray | memoryview) -> WireVector:
     """The fields of a serialized Float64MultiArray (plain CDR, either byte order: a big
     endian one is read by `recording.cdr`). MessageError for bytes that do not hold one:
     too short, another encapsulation, a label that is not UTF-8, more than `MAX_DIMS`
@@ -170,10 +170,10 @@ def decode_vector(raw: bytes | memoryview) -> WireVector:
     return WireVector(WireLayout(dims, data_offset), data)
 
 
-def _decode_other_order(raw: bytes | memoryview) -> WireVector:
+def _decode_other_order(raw: bytes | bytearray | memoryview) -> WireVector:
     from lpre_plant.recording.cdr import decode_vector_fields  # the general CDR reader
 
-    dims, data_offset, values = decode_vector_fields(raw)
+    dims, data_offset, values = decode_vector_fields(bytes(raw))
     if len(dims) > MAX_DIMS:
         raise MessageError(f"Float64MultiArray: {len(dims)} layout dims (the contract has "
                            f"at most {MAX_DIMS})")
