@@ -22,35 +22,43 @@ launcher itself is `lpre_controller.bench.sil_graph.run_sil`.
 Exit status: 0 done, 1 the run or its report failed, 2 a bad option, a refused
 setpoint or output folder, 128 + N stopped by signal N (130 SIGINT, 143
 SIGTERM, 129 SIGHUP).
+
+The run's ROS domain and the launcher's watch of foreign publishers come first, before
+the options are parsed: the plant may start only once the watch has seen the graph for
+4 s (`lpre_plant.graph.publishers.DISCOVERY_SETTLE_S`), so that wait runs from here,
+beside the imports, the checks and the nodes' start. A bad option or a refusal still
+ends before any node starts and before anything on disk is touched.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 from typing import NoReturn
 
-from lpre_controller.bench.operating_points import POINT_NAMES, RUN_START_S
-from lpre_controller.bench.scenario import list_scenarios, load_scenario
-from lpre_controller.bench.sil_graph import SilRun, run_setpoint, run_sil, scenario_sil_run
-from lpre_controller.errors import ScenarioError
-from lpre_controller.registry import ControllerKind
-from lpre_plant.cli.arg_types import (
-    ArgumentParser,
-    float_above,
-    int64,
-    nonnegative_float,
-    output_folder,
-    port_number,
-    positive_float,
-)
-from lpre_plant.model.run_config import HANDOVER_S
+# rclpy and no numpy: everything else is imported once the watch exists (main)
+from lpre_controller.bench.graph_processes import GraphSession, graph_session
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    # here, not at the top: the choices and types import numpy and the model (main)
+    from lpre_controller.bench.operating_points import POINT_NAMES, RUN_START_S
+    from lpre_controller.registry import ControllerKind
+    from lpre_plant.cli.arg_types import (
+        ArgumentParser,
+        float_above,
+        int64,
+        nonnegative_float,
+        output_folder,
+        port_number,
+        positive_float,
+    )
+    from lpre_plant.model.run_config import HANDOVER_S
+
     ap = ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controller", choices=[k.value for k in ControllerKind], default="mpc")
     g = ap.add_mutually_exclusive_group()
@@ -100,7 +108,21 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parse_args(argv)
+    # the domain and the watch first (module docstring): the watch exists 0.3 to 0.5 s
+    # after the launcher's start on this machine, against 0.7 to 1.1 s when it came
+    # after the imports and the checks (2026-12-18)
+    with graph_session(os.environ.get("ROS_DOMAIN_ID")) as session:
+        return run_from_options(parse_args(argv), session)
+
+
+def run_from_options(args: argparse.Namespace, session: GraphSession) -> int:
+    """The run the options ask for, on the session's domain and watch (exit code)."""
+    # here, not at the top: these import numpy and the model (main)
+    from lpre_controller.bench.scenario import list_scenarios, load_scenario
+    from lpre_controller.bench.sil_graph import SilRun, run_setpoint, run_sil, scenario_sil_run
+    from lpre_controller.errors import ScenarioError
+    from lpre_plant.model.run_config import HANDOVER_S
+
     if args.list_scenarios:
         for name, line in list_scenarios():
             print(f"{name:30s} {line}")
@@ -127,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
                      t_end_s=args.t_end, throttle=args.throttle,
                      handover_s=HANDOVER_S if args.handover is None else args.handover,
                      **launch)
-    return run_sil(run, ROOT)
+    return run_sil(run, ROOT, session)
 
 
 def refuse(text: str) -> NoReturn:

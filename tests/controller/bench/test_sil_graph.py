@@ -447,3 +447,89 @@ def test_the_parser_error_is_one_line_and_exit_2(capsys):
     assert done.value.code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("x.py: error: argument --seed: ")
+
+
+# --- the run's domain and watch: made first, used once -------------------------------
+
+SIL_MAIN_ORDER = """
+import contextlib, json, sys
+sys.path.insert(0, "scripts")
+import sil
+
+seen = {"at_session": None, "parsed_after": None}
+
+@contextlib.contextmanager
+def session(env_value):
+    seen["at_session"] = sorted(m for m in ("numpy", "lpre_plant.graph.contract",
+                                            "lpre_preproc.equilibrium") if m in sys.modules)
+    yield "the session"
+
+def run_from_options(args, got):
+    seen["parsed_after"] = seen["at_session"] is not None and args.point == "minimum"
+    seen["session"] = got
+    return 0
+
+sil.graph_session = session
+sil.run_from_options = run_from_options
+assert sil.main(["--point", "minimum", "--out", sys.argv[1]]) == 0
+print(json.dumps(seen))
+"""
+
+
+def test_sil_py_makes_the_watch_before_numpy_and_parses_after(repo_root, tmp_path):
+    """The plant may start only once the watch is DISCOVERY_SETTLE_S old: sil.py opens
+    the run's domain and watch before it imports numpy, the contract or the
+    preprocessor, and parses its options, which need them, after."""
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-c", SIL_MAIN_ORDER, str(tmp_path / "out")],
+                         cwd=repo_root, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    seen = json.loads(res.stdout)
+    assert seen == {"at_session": [], "parsed_after": True, "session": "the session"}
+
+
+def test_run_sil_runs_the_graph_on_the_session_it_is_given(tmp_path, repo_root, monkeypatch):
+    from lpre_controller.bench import sil_graph
+    from lpre_controller.bench.graph_processes import GraphSession
+
+    watch = object()  # stands in for the PublisherWatch: only passed on
+    monkeypatch.setattr(sil_graph, "graph_session",
+                        lambda *a: pytest.fail("run_sil opened a session of its own"))
+    seen = {}
+
+    def run_graph(graph, run, params, bag, signals, foreign):
+        seen.update(domain=graph.env["ROS_DOMAIN_ID"], watch=foreign.watch)
+        return "stopped by the test"
+
+    monkeypatch.setattr(sil_graph, "_run_graph", run_graph)
+
+    assert run_sil(_run(tmp_path / "out"), repo_root, GraphSession(77, watch)) == 1
+    assert seen == {"domain": "77", "watch": watch}
+
+
+def test_without_a_session_a_refused_run_opens_none(tmp_path, repo_root, monkeypatch):
+    from lpre_controller.bench import sil_graph
+
+    monkeypatch.setattr(sil_graph, "graph_session",
+                        lambda *a: pytest.fail("a session opened before the refusal"))
+
+    assert run_sil(_run(tmp_path / "out", handover_s=0.3), repo_root) == EXIT_REFUSED
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_nodes_get_the_discovery_profile_and_the_watch_does_not(tmp_path, monkeypatch):
+    from lpre_controller.bench import sil_graph
+    from lpre_controller.bench.graph_processes import MIDDLEWARE_ENV
+
+    monkeypatch.delenv(sil_graph.FASTDDS_PROFILES_ENV, raising=False)
+    profile = tmp_path / "nodes.xml"
+
+    env = sil_graph._graph_environment(7, profile)
+    assert env[sil_graph.FASTDDS_PROFILES_ENV] == str(profile) and env["ROS_DOMAIN_ID"] == "7"
+    assert sil_graph.FASTDDS_PROFILES_ENV not in MIDDLEWARE_ENV  # the watch's: the default
+    assert "<nanosec>250000000</nanosec>" in sil_graph.NODE_DISCOVERY_PROFILE
+    monkeypatch.setenv(sil_graph.FASTDDS_PROFILES_ENV, "/somewhere/own.xml")
+    assert sil_graph._graph_environment(7, profile)[sil_graph.FASTDDS_PROFILES_ENV] \
+        == "/somewhere/own.xml"  # a profile of the user's own is kept

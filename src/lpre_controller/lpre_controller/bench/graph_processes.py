@@ -1,6 +1,7 @@
 """The node processes of one SIL run: started each in its own session, watched,
-stopped by process group, never by name; the launcher's own stop signals; its looks
-for foreign publishers (`ForeignCheck`) and the nodes' drop counts from their logs.
+stopped by process group, never by name; the launcher's own stop signals; the run's
+domain and the launcher's watch on it (`graph_session`), its looks for foreign
+publishers (`ForeignCheck`) and the nodes' drop counts from their logs.
 
 Every node is started with ``start_new_session=True``, so its PID is also its
 process group and a terminal's Ctrl-C reaches only the launcher, which then
@@ -11,6 +12,10 @@ interrupts the stopping itself and never prints a traceback. A launcher killed
 by SIGKILL (or crashed) can stop nothing: every node also asks the kernel for a
 SIGTERM when the launcher dies (`stop_with_parent`, Linux), which it handles as
 any other stop.
+
+Importing this module imports rclpy, and not numpy, the model or the contract
+(`lpre_plant.graph.publishers`), so scripts/sil.py opens the run's `graph_session`
+before anything else.
 """
 
 from __future__ import annotations
@@ -26,21 +31,23 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType, TracebackType
 from typing import Any
 
 from lpre_plant.graph.publishers import (
     DISCOVERY_SETTLE_S,
-    INPUT_TOPICS,
     ForeignPublisher,
     PublisherWatch,
+    input_topics,
 )
 
-__all__ = ["DROP_LINE", "FOREIGN_CHECK_S", "ForeignCheck", "GraphProcesses", "LogWaitTimeout",
-           "PR_SET_PDEATHSIG", "TEARDOWN_S", "RunStopped", "STOP_SIGNALS", "StopSignals",
-           "parent_death_preexec", "signal_exit_code", "stop_with_parent"]
+__all__ = ["DROP_LINE", "FOREIGN_CHECK_S", "ForeignCheck", "GraphProcesses", "GraphSession",
+           "LogWaitTimeout", "MIDDLEWARE_ENV", "PR_SET_PDEATHSIG", "TEARDOWN_S", "RunStopped",
+           "STOP_SIGNALS", "StopSignals", "graph_session", "parent_death_preexec",
+           "ros_domain", "signal_exit_code", "stop_with_parent"]
 
 #: Every node's last log line (node_support.run_node): its inputs' drops by topic and cause.
 DROP_LINE = re.compile(
@@ -150,6 +157,48 @@ class StopSignals:
             signal.signal(sig, old)
 
 
+#: What the middleware reads from the environment: the same for the nodes and the watch.
+MIDDLEWARE_ENV: dict[str, str | None] = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+                                         "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
+                                         "ROS_LOCALHOST_ONLY": None}
+
+
+@contextlib.contextmanager
+def ros_domain(env_value: str | None) -> Iterator[int]:
+    """The run's ROS domain: the environment's, else one reserved while the run lasts."""
+    if env_value:
+        yield int(env_value)
+        return
+    from domain_coordinator import domain_id
+
+    with domain_id() as d:
+        yield int(d)
+
+
+@dataclass(frozen=True)
+class GraphSession:
+    """The run's ROS domain and the launcher's watch on it (`graph_session`)."""
+
+    domain: int
+    watch: PublisherWatch
+
+
+@contextlib.contextmanager
+def graph_session(env_value: str | None) -> Iterator[GraphSession]:
+    """The run's domain (`ros_domain`: env_value, else reserved) and the launcher's
+    `PublisherWatch` on it (MIDDLEWARE_ENV), both held while the block runs.
+
+    The plant may start only once the watch has seen the graph for DISCOVERY_SETTLE_S
+    (`ForeignCheck.settle_left_s`), so the sooner it is made, the sooner a run can start:
+    scripts/sil.py opens the session before its options are parsed, and the wait runs
+    while the launcher imports, checks the run and starts the nodes. The session starts
+    no process and writes nothing in a run's folder, so a refusal made after it still
+    comes before any node starts and before the folder is touched.
+    """
+    with ros_domain(env_value) as dom, PublisherWatch(dom, MIDDLEWARE_ENV) as watch:
+        yield GraphSession(dom, watch)
+
+
 class ForeignCheck:
     """The run's looks for foreign publishers (a `PublisherWatch`): each one named once
     through `say`, and the verdict. ``fatal``: a foreign publisher on an input topic fails
@@ -177,7 +226,7 @@ class ForeignCheck:
             if f not in self.named:
                 self.named.add(f)
                 self.say(f"foreign publisher: {f.describe()}")
-        bad = [f for f in found if f.topic in INPUT_TOPICS]
+        bad = [f for f in found if f.topic in input_topics()]
         if not bad or not self.fatal:
             return None
         return ("foreign publisher(s) on the graph's input topics: "

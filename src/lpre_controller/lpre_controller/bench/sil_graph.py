@@ -5,13 +5,16 @@ does. First everything it is told is checked, before anything on disk is
 touched: the output folder (`lpre_plant.cli.output_folder.check_run_folder`: a
 run writes into a fresh folder; a folder that is not empty only with
 ``overwrite``, which clears the old run's files) and the setpoint (the start
-sequence needs its u_r); a refusal is one line and EXIT_REFUSED. Then every
+sequence needs its u_r); a refusal is one line and EXIT_REFUSED. Every
 process runs on one ROS_DOMAIN_ID (the environment's, else a free one reserved
-for the run) with localhost-only discovery and the run's fresh key
+for the run; `graph_processes.graph_session`, which scripts/sil.py opens before
+anything else and hands in, else run_sil after its checks) with localhost-only
+discovery and the run's fresh key
 (`lpre_plant.graph.authentication.RUN_KEY_ENV`); the recorder, the
 preprocessor, the controller, the throttle node (if asked), the conversion, the
 actuator and the plant start together (the plant's imports and set-up off the
-critical path); the plant begins only when the launcher opens its start gate (a
+critical path), their Fast DDS participants announcing themselves every 0.25 s
+(`NODE_DISCOVERY_PROFILE`); the plant begins only when the launcher opens its start gate (a
 file), once the preprocessor has published its reference, the recorder has
 recorded it (and the throttle node and the live view are ready).
 
@@ -19,7 +22,7 @@ Foreign publishers: the launcher's own node (`lpre_plant.graph.publishers.Publis
 lists the publishers of the contract's topics that are not the topic's owner before the
 plant starts and every second during the run (`graph_processes.ForeignCheck`), and names
 each (node, topic) in one line. In lockstep one on an input topic
-(`publishers.INPUT_TOPICS`) fails the run, unless ``allow_foreign``: then the run goes
+(`publishers.input_topics()`) fails the run, unless ``allow_foreign``: then the run goes
 on, the keyed nodes dropping its messages. After the run the nodes' drop counts (their
 last log lines) go into kpis.json as ``dropped_messages``.
 
@@ -49,19 +52,23 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from lpre_controller.bench.graph_processes import (
+    MIDDLEWARE_ENV,
     ForeignCheck,
     GraphProcesses,
+    GraphSession,
     LogWaitTimeout,
     RunStopped,
     StopSignals,
+    graph_session,
     parent_death_preexec,
+    ros_domain,
     signal_exit_code,
 )
 from lpre_controller.bench.operating_points import THROTTLE_END_S, Setpoint4, point_setpoint
@@ -72,7 +79,6 @@ from lpre_plant.cli.output_folder import check_run_folder, prepare_run_folder
 from lpre_plant.errors import ModelError, OutputFolderError
 from lpre_plant.graph.authentication import RUN_KEY_ENV, new_run_key
 from lpre_plant.graph.contract import TOPIC_REFERENCE
-from lpre_plant.graph.publishers import PublisherWatch
 from lpre_plant.model.faults import Faults
 from lpre_plant.model.run_config import HANDOVER_S, RunConfig
 from lpre_plant.model.sensors import SensorSpec
@@ -81,6 +87,8 @@ from lpre_preproc.errors import SetpointError
 __all__ = [
     "EXIT_FAILED",
     "EXIT_REFUSED",
+    "FASTDDS_PROFILES_ENV",
+    "NODE_DISCOVERY_PROFILE",
     "PREPROC_PUBLISHED",
     "SilRun",
     "foreign_is_fatal",
@@ -207,26 +215,8 @@ def run_parameters(run: SilRun) -> dict[str, Any]:
     return params
 
 
-@contextlib.contextmanager
-def ros_domain(env_value: str | None) -> Iterator[int]:
-    """The run's ROS domain: the environment's, else one reserved while the run lasts."""
-    if env_value:
-        yield int(env_value)
-        return
-    from domain_coordinator import domain_id
-
-    with domain_id() as d:
-        yield int(d)
-
-
 def _say(text: str, error: bool = False) -> None:
     print(f"sil: {text}", file=sys.stderr if error else sys.stdout, flush=True)
-
-
-#: What the middleware reads from the environment: the same for the nodes and the watch.
-_MIDDLEWARE_ENV: dict[str, str | None] = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-                                          "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
-                                          "ROS_LOCALHOST_ONLY": None}
 
 
 def foreign_is_fatal(run: SilRun) -> bool:
@@ -234,16 +224,51 @@ def foreign_is_fatal(run: SilRun) -> bool:
     return not (run.realtime or run.allow_foreign)
 
 
-def _graph_environment(domain: int) -> dict[str, str]:
+#: The environment variable Fast DDS 2.x (ROS 2 Jazzy's) reads its default XML profiles from.
+FASTDDS_PROFILES_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
+#: The Fast DDS profile of the run's nodes (not of the launcher's watch): each participant
+#: announces itself every 0.25 s instead of every 3 s (Fast DDS's default). Why: without
+#: it the plant's graph matched 1.2 to 2.6 s after the start gate, or the recorder had the
+#: latched reference 2.3 to 3.8 s after it was published, in 14 of 23 runs, against 0 of
+#: 11 with it (2026-12-18, load average 0.7 to 4.6; launch to ready 4.6 to 5.1 s with it): most
+#: likely a peer that missed a new node's first announcements (six processes starting at
+#: once on two cores) found it only at the next one. The watch keeps the default,
+#: as do foreign participants: DISCOVERY_SETTLE_S is measured for those. The cost: a
+#: participant's announcement goes to 32 localhost ports (rmw_fastrtps' LOCALHOST range),
+#: 4 times a second instead of once every 3 s; the run's wall time did not move with it
+#: (scripts/bench_sil.py, adjacent calls: median 2.09 s against 2.06 s without).
+NODE_DISCOVERY_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="lpre_sil_node" is_default_profile="true">
+    <rtps>
+      <builtin>
+        <discovery_config>
+          <leaseAnnouncement>
+            <sec>0</sec>
+            <nanosec>250000000</nanosec>
+          </leaseAnnouncement>
+        </discovery_config>
+      </builtin>
+    </rtps>
+  </participant>
+</profiles>
+"""
+
+
+def _graph_environment(domain: int, profile: Path | None = None) -> dict[str, str]:
     """The nodes' environment: the run's domain, localhost discovery, Fast DDS and a
-    fresh run key (RUN_KEY_ENV), the same for every node of this run only."""
+    fresh run key (RUN_KEY_ENV), the same for every node of this run only; `profile`
+    (a file holding NODE_DISCOVERY_PROFILE) as their Fast DDS profile unless the
+    environment names one of its own already."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
-    for k, v in _MIDDLEWARE_ENV.items():
+    for k, v in MIDDLEWARE_ENV.items():
         if v is None:
             env.pop(k, None)
         else:
             env[k] = v
     env[RUN_KEY_ENV] = new_run_key()
+    if profile is not None and not env.get(FASTDDS_PROFILES_ENV):
+        env[FASTDDS_PROFILES_ENV] = str(profile)
     return env
 
 
@@ -470,19 +495,25 @@ def _record_drops(kpis: Path, drops: dict[str, dict[str, dict[str, int]]]) -> No
     kpis.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
 
 
-def _launch(run: SilRun, root: Path, params: dict[str, Any], signals: StopSignals) -> int:
+def _launch(run: SilRun, root: Path, params: dict[str, Any], signals: StopSignals,
+            session: GraphSession | None) -> int:
     out = run.out
     bag = out / "run.mcap"
     if len(run.faults):  # the run's record of its faults: the report marks their onsets
         (out / "faults.json").write_text(json.dumps(run.faults.to_mapping(), indent=2) + "\n")
-    with ros_domain(os.environ.get("ROS_DOMAIN_ID")) as dom:
+    with contextlib.ExitStack() as stack:
+        if session is None:
+            session = stack.enter_context(graph_session(os.environ.get("ROS_DOMAIN_ID")))
+        dom = session.domain
         _say(f"controller {run.controller}, setpoint {run.setpoint}, seed {run.seed}, "
              f"{run.mode}, ROS_DOMAIN_ID {dom}, output {out}/")
-        graph = GraphProcesses(_graph_environment(dom), out / "logs", root, out / "pids.json")
-        with PublisherWatch(dom, _MIDDLEWARE_ENV) as watch:
-            failure = _run_graph(graph, run, params, bag, signals, ForeignCheck(
-                watch, fatal=foreign_is_fatal(run),
-                say=lambda text: _say(text, error=True)))
+        profile = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="lpre_dds_")))
+        (profile / "nodes.xml").write_text(NODE_DISCOVERY_PROFILE)
+        graph = GraphProcesses(_graph_environment(dom, profile / "nodes.xml"), out / "logs",
+                               root, out / "pids.json")
+        failure = _run_graph(graph, run, params, bag, signals, ForeignCheck(
+            session.watch, fatal=foreign_is_fatal(run),
+            say=lambda text: _say(text, error=True)))
     if failure is not None:
         _say(f"the run failed: {failure}", error=True)
         return EXIT_FAILED
@@ -507,13 +538,16 @@ def _launch(run: SilRun, root: Path, params: dict[str, Any], signals: StopSignal
     return 0
 
 
-def run_sil(run: SilRun, root: Path) -> int:
+def run_sil(run: SilRun, root: Path, session: GraphSession | None = None) -> int:
     """Launch, run, stop and report one SIL run (module docstring); the exit code:
     0 done, EXIT_FAILED a failed run or report, EXIT_REFUSED a refused setpoint or
     output folder (nothing on disk touched), 128 + N when stopped by signal N
     (SIGINT 130, SIGTERM 143, SIGHUP 129; every node stopped, the recording
     finalised). `root` holds scripts/record.py and scripts/report.py and is every
-    process's cwd."""
+    process's cwd. `session`: the run's domain and watch, opened by the caller
+    before (scripts/sil.py: first of all, so that the watch's DISCOVERY_SETTLE_S runs
+    while the rest is imported and checked); None: opened here once the run is
+    checked."""
     with StopSignals() as signals:
         try:
             try:
@@ -534,7 +568,7 @@ def run_sil(run: SilRun, root: Path) -> int:
             except OutputFolderError as err:
                 _say(f"--out refused: {err}", error=True)
                 return EXIT_REFUSED
-            return _launch(run, root, params, signals)
+            return _launch(run, root, params, signals, session)
         except RunStopped as stop:
             _say(f"stopped by {signal.Signals(stop.signum).name}: every node stopped, the run "
                  f"is incomplete (logs and any recording in {run.out}/)", error=True)

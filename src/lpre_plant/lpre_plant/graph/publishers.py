@@ -6,11 +6,19 @@ those whose node name is not the topic's owner (contract.TOPIC_OWNERS). `Publish
 is the launcher's own small node for that: a private rclpy context on the run's domain,
 no executor (the graph cache is filled by the middleware's discovery threads), no signal
 handlers (the launcher keeps its own), so a query costs well under a millisecond.
+
+Importing this module imports rclpy and not the contract: the launcher makes its watch
+before anything else, since the plant may start only once the watch is
+DISCOVERY_SETTLE_S old, and the contract would put 0.05 s of CPU before it on this
+machine (numpy, which the contract imports too, comes with the watch's node anyway:
+rclpy's message modules import it). The contract is imported where it is used:
+`foreign_publishers` and `input_topics`.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 import time
@@ -22,10 +30,8 @@ import rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from lpre_plant.graph import contract as itf
-
-__all__ = ["DISCOVERY_SETTLE_S", "ForeignPublisher", "INPUT_TOPICS", "PublisherWatch",
-           "UNKNOWN_NODE_NAME", "foreign_publishers"]
+__all__ = ["DISCOVERY_SETTLE_S", "ForeignPublisher", "PublisherWatch", "UNKNOWN_NODE_NAME",
+           "foreign_publishers", "input_topics"]
 
 #: How long a new participant may take to see a publisher that was on the domain before
 #: it [s]. A participant that joins announces itself and the ones already there answer;
@@ -37,13 +43,17 @@ __all__ = ["DISCOVERY_SETTLE_S", "ForeignPublisher", "INPUT_TOPICS", "PublisherW
 #: machine and 2.9 s while the test suite ran; 4 s is one period and a margin.
 DISCOVERY_SETTLE_S = 4.0
 
-#: The topics some node of the graph subscribes to (the others, /lpre/outputs and
-#: /lpre/controller_status, only the recorder hears): a foreign publisher on one of
-#: these can reach a node.
-INPUT_TOPICS: tuple[str, ...] = (itf.TOPIC_CLOCK, itf.TOPIC_SETPOINT, itf.TOPIC_REFERENCE,
-                                 itf.TOPIC_STATE, itf.TOPIC_STATE_SAMPLED,
-                                 itf.TOPIC_SECTIONS_CMD, itf.TOPIC_ANGLES_CMD,
-                                 itf.TOPIC_ANGLES, itf.TOPIC_SEQUENCE_EVENTS)
+
+@functools.cache
+def input_topics() -> tuple[str, ...]:
+    """The topics some node of the graph subscribes to (the others, /lpre/outputs and
+    /lpre/controller_status, only the recorder hears): a foreign publisher on one of
+    these can reach a node."""
+    from lpre_plant.graph import contract as itf  # here: see the module docstring
+
+    return (itf.TOPIC_CLOCK, itf.TOPIC_SETPOINT, itf.TOPIC_REFERENCE, itf.TOPIC_STATE,
+            itf.TOPIC_STATE_SAMPLED, itf.TOPIC_SECTIONS_CMD, itf.TOPIC_ANGLES_CMD,
+            itf.TOPIC_ANGLES, itf.TOPIC_SEQUENCE_EVENTS)
 
 
 @dataclass(frozen=True)
@@ -68,6 +78,8 @@ def foreign_publishers(node: Node, topics: Collection[str] | None = None,
                        also_allowed: Collection[str] = ()) -> list[ForeignPublisher]:
     """The publishers of `topics` (default: every contract topic) named neither as the
     topic's owner nor in `also_allowed` (e.g. the player when it replays), sorted."""
+    from lpre_plant.graph import contract as itf  # here: see the module docstring
+
     found = []
     for topic in itf.TOPIC_OWNERS if topics is None else topics:
         owners = set(itf.owners_of(topic)) | set(also_allowed)
