@@ -61,9 +61,22 @@ def main() -> None:
     while time.monotonic() - idle0 < 0.3:
         handled += pump.spin_once(0.05)
     idle_calls = timer_calls[0] - calls0
+    # a burst of 10 with `until` after the third: the call stops there, the rest follow
+    base = len(got)
+    for k in range(n, n + 10):
+        msg = Float64MultiArray()
+        msg.data = [float(k)]
+        pub.publish(msg)
+    time.sleep(0.2)  # all 10 queued
+    until_first = pump.spin_once(0.05, until=lambda: len(got) >= base + 3)
+    until_got = len(got) - base
+    while len(got) < n + 10 and time.monotonic() < deadline + 5.0:
+        pump.spin_once(0.05)
     time.sleep(0.1)
-    print(json.dumps({"got": got, "handled": handled, "timer_calls": idle_calls,
-                      "before_clock": before_clock, "clock": clock.now_s()}), flush=True)
+    print(json.dumps({"got": got[:n], "handled": handled, "timer_calls": idle_calls,
+                      "before_clock": before_clock, "clock": clock.now_s(),
+                      "until_first": until_first, "until_got": until_got,
+                      "burst": got[n:]}), flush=True)
     clock.destroy()
     listener.destroy_node()
     talker.destroy_node()

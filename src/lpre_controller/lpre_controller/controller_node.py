@@ -250,7 +250,6 @@ class ControllerNode(Node):
             self._apply_reference(*self._pending_reference)
             self._pending_reference = None
         miss = 0
-        publish_vector(self.pub_events, t, self.sequencer.events(t), itf.TOPIC_SEQUENCE_EVENTS)
         in_sequence = self.sequencer.commands(t)
         if in_sequence:
             u, st = self.sequencer.sections(t), sequence_status(t)
@@ -271,6 +270,9 @@ class ControllerNode(Node):
         self.u_prev = np.asarray(u, dtype=float)
         self.steps += 1
         publish_vector(self.pub_cmd, t, self.u_prev, itf.TOPIC_SECTIONS_CMD)
+        # the events after the command: they go straight to the plant, the command through
+        # conversion and actuator first (the longer way, so it goes out first)
+        publish_vector(self.pub_events, t, self.sequencer.events(t), itf.TOPIC_SEQUENCE_EVENTS)
         phase = itf.ControllerPhase.SEQUENCE if in_sequence else itf.ControllerPhase.CLOSED_LOOP
         vals = np.nan_to_num(np.array([*status_vals, float(self.deadline_misses),
                                        self.reference_t, float(phase)]), nan=-1.0)

@@ -127,13 +127,14 @@ class PlantNode(Node):
             self.events[self.config.tick_index(t)] = levels
 
     def _wait_for(self, inbox: dict, k: int, timeout_s: float) -> bool:
-        """Lockstep: until the input stamped for tick k is in `inbox` (served by the pump:
-        the actuator sends a whole control period of angles at once)."""
+        """Lockstep: until the input stamped for tick k is in `inbox` (served by the pump,
+        which returns once it is: the actuator sends a whole control period of angles at
+        once, and tick k need not wait for the rest)."""
         deadline = time.monotonic() + timeout_s
         while k not in inbox:
             if time.monotonic() > deadline:
                 return False
-            self.pump.spin_once(0.005)
+            self.pump.spin_once(0.005, until=lambda: k in inbox)
         return True
 
     def _spin_until(self, done, timeout_s: float) -> bool:

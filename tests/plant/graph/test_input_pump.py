@@ -1,6 +1,7 @@
 """lpre_plant.graph.input_pump: the pumped subscriptions lose nothing and keep their
 order, subscriptions created later are picked up, the executor's timers still
-run, and LatestClock gives the newest /clock on demand."""
+run, a spin told `until` stops once it holds, and LatestClock gives the newest /clock
+on demand."""
 
 from __future__ import annotations
 
@@ -32,3 +33,6 @@ def test_pump_takes_every_message_in_order_and_serves_timers(ros_env):
     assert seen["timer_calls"] >= 4
     assert seen["before_clock"] is None
     assert seen["clock"] == pytest.approx(3.5)
+    # spin_once(until=...) stops after the message that makes it true; nothing is lost
+    assert seen["until_first"] == seen["until_got"] == 3
+    assert seen["burst"] == [float(k) for k in range(n, n + 10)]

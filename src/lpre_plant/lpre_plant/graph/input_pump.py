@@ -90,18 +90,28 @@ class InputPump:
         self._wait_set = (_rclpy.WaitSet(len(self._subs), 0, 0, 0, 0, 0,
                                          self.node.context.handle) if self._subs else None)
 
-    def drain(self) -> int:
-        """Handle every message already queued on the pumped subscriptions."""
+    def drain(self, until: Callable[[], bool] | None = None) -> int:
+        """Handle every message already queued on the pumped subscriptions, or, with
+        `until`, stop as soon as it holds after a message (the rest stay queued for the
+        next drain)."""
         n = 0
         for sub, handler in self._subs:
             for msg in take_all(sub):
                 handler(msg)
                 n += 1
+                if until is not None and until():
+                    return n
         return n
 
-    def spin_once(self, timeout_s: float) -> int:
+    def spin_once(self, timeout_s: float, until: Callable[[], bool] | None = None) -> int:
         """Serve the executor when due, then wait up to `timeout_s` for pumped
-        messages and handle them; return how many were handled."""
+        messages and handle them (up to the one after which `until` holds: `drain`);
+        return how many were handled.
+
+        `until` is for a node that waits for one input while its publisher is still
+        sending a burst (the plant, a control period's angles): it goes on as soon as
+        its input is in instead of taking the burst as it comes, which held the plant
+        about 1 ms a period (10 angle messages of about 0.1 ms each)."""
         if not self.node.context.ok():
             raise ExternalShutdownException()
         self._pick_up()
@@ -117,7 +127,7 @@ class InputPump:
             if rest > 0.0:
                 time.sleep(min(rest, timeout_s))
             self._last_drain = time.monotonic()
-        n = self.drain()
+        n = self.drain(until)
         if n:
             return n
         wait_s = max(0.0, min(timeout_s, self._next_service - time.monotonic()))
@@ -131,7 +141,7 @@ class InputPump:
             if not self.node.context.ok():
                 raise ExternalShutdownException() from None
             raise
-        return self.drain()
+        return self.drain(until)
 
 
 class LatestClock:
