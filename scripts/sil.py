@@ -107,7 +107,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
+#: Options after which nothing runs: no domain is reserved and no watch made for them.
+NO_RUN_OPTIONS = ("-h", "--help", "--list-scenarios")
+
+
 def main(argv: list[str] | None = None) -> int:
+    words = sys.argv[1:] if argv is None else argv
+    if any(w in NO_RUN_OPTIONS for w in words):
+        return run_from_options(parse_args(argv), None)
     # the domain and the watch first (module docstring): the watch exists 0.3 to 0.5 s
     # after the launcher's start on this machine, against 0.7 to 1.1 s when it came
     # after the imports and the checks (2026-12-18)
@@ -115,8 +122,9 @@ def main(argv: list[str] | None = None) -> int:
         return run_from_options(parse_args(argv), session)
 
 
-def run_from_options(args: argparse.Namespace, session: GraphSession) -> int:
-    """The run the options ask for, on the session's domain and watch (exit code)."""
+def run_from_options(args: argparse.Namespace, session: GraphSession | None) -> int:
+    """The run the options ask for, on the session's domain and watch (None: run_sil
+    opens one once the run is checked) (exit code)."""
     # here, not at the top: these import numpy and the model (main)
     from lpre_controller.bench.scenario import list_scenarios, load_scenario
     from lpre_controller.bench.sil_graph import SilRun, run_setpoint, run_sil, scenario_sil_run

@@ -490,6 +490,32 @@ def test_sil_py_makes_the_watch_before_numpy_and_parses_after(repo_root, tmp_pat
     assert seen == {"at_session": [], "parsed_after": True, "session": "the session"}
 
 
+SIL_NO_RUN = """
+import sys
+sys.path.insert(0, "scripts")
+import sil
+
+def session(env_value):
+    raise AssertionError("a session for an option that runs nothing")
+
+sil.graph_session = session
+sys.exit(sil.main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("option", ["--help", "-h", "--list-scenarios"])
+def test_help_and_the_scenario_list_reserve_no_domain(repo_root, option):
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-c", SIL_NO_RUN, option], cwd=repo_root,
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert ("--list-scenarios" in res.stdout and "usage:" in res.stdout) \
+        == (option != "--list-scenarios")
+    assert ("turbine_loss_h " in res.stdout) == (option == "--list-scenarios")  # a scenario
+
+
 def test_run_sil_runs_the_graph_on_the_session_it_is_given(tmp_path, repo_root, monkeypatch):
     from lpre_controller.bench import sil_graph
     from lpre_controller.bench.graph_processes import GraphSession
