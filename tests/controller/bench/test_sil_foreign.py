@@ -6,9 +6,12 @@ run's status names the reference in force.
 
 The intruder is on the domain before the launch, the case discovery is slowest for: a
 new participant may see it only at its next periodic announcement (3 s). The launcher
-waits for that before the plant starts (publishers.DISCOVERY_SETTLE_S); the run lasts
-1 s (not less) so that the controller, started with the launcher, has had as long to
-receive the intruder's messages and drop them."""
+waits for that before the plant starts (publishers.DISCOVERY_SETTLE_S). The nodes may
+learn of the intruder just as late, 3 s after they start, and the run must outlast that
+for the controller to receive the intruder's messages and drop them: it lasts 1.5 s
+(1.5 to 3 s), about 0.7 to 1.5 s of wall at 1 to 2 times real time, after a launch of
+4.5 s (a 1 s run, 0.5 s of wall once the graph ran twice as fast as real time, ended
+before the controller had heard the intruder in one CI run)."""
 
 from __future__ import annotations
 
@@ -29,7 +32,7 @@ ROOT = HELPERS.parent.parent
 
 def _sil(env: dict[str, str], out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, str(ROOT / "scripts" / "sil.py"), "--controller",
-                           "lqr", "--from", "1.5", "--t-end", "2.5", "--timeout", "60",
+                           "lqr", "--from", "1.5", "--t-end", "3.0", "--timeout", "60",
                            "--out", str(out), *extra], env=env, cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
 
@@ -72,5 +75,5 @@ def test_a_foreign_publisher_fails_the_run_unless_allowed(ros_env, ros_processes
 
     series = read_vectors(tmp_path / "clean" / "run.mcap")
     status, reference = series["/lpre/controller_status"], series["/lpre/reference"]
-    assert len(reference) == 1 and len(status) == 101  # 1.5 .. 2.5 s every 10 ms
+    assert len(reference) == 1 and len(status) == 151  # 1.5 .. 3 s every 10 ms
     np.testing.assert_array_equal(status.column("reference_t"), reference.t[0])
