@@ -130,15 +130,15 @@ def _advance(a: float, r: float, cmd: float, h: float, m: int, k: float, c: floa
     return a, r
 
 
-def _stuck(a: float, h: float, m: int, a_max: float) -> tuple[float, float]:
-    """`_advance` for a stuck valve: its rate is 0 after each substep's rate update, so
-    only the angle update a + h * 0 and the stroke bounds act."""
-    for _ in range(m):
-        a = a + h * 0.0
-        if a < 0.0:
-            a = 0.0
-        elif a > a_max:
-            a = a_max
+def _stuck(a: float, h: float, a_max: float) -> tuple[float, float]:
+    """`_advance` over any m >= 1 substeps for a stuck valve: its rate is 0 after each
+    substep's rate update, so only the angle update a + h * 0 (which turns -0.0 into
+    0.0) and the stroke bounds act, and after the first substep they change nothing."""
+    a = a + h * 0.0
+    if a < 0.0:
+        a = 0.0
+    elif a > a_max:
+        a = a_max
     return a, 0.0
 
 
@@ -261,7 +261,7 @@ class ValveServo:
                     m += 1
                 on_seat, degraded, stuck = states[j]
                 if stuck:
-                    a[i], r[i] = _stuck(a[i], h, m, a_max[i])
+                    a[i], r[i] = _stuck(a[i], h, a_max[i])
                 else:
                     wn = p.natural_frequency_rad_s * (bandwidth[i] if degraded else 1.0)
                     a[i], r[i] = _advance(a[i], r[i], 0.0 if on_seat else cmd_i, h, m,

@@ -158,8 +158,8 @@ _BALL_STEP_TOL = 1e-15  # a step below 1e-15 of x: converged to the last bits
 _BALL_MAX_STEPS = 50
 
 
-def _ball_series(px):
-    """pi f(x) from px = pi x by the series (notes above); floats or numpy arrays."""
+def _ball_series(px: float) -> float:
+    """pi f(x) from px = pi x by the series (notes above)."""
     y = px * px
     return px**3 / 6.0 * (1.0 - y / 20.0 * (1.0 - y / 42.0 * (1.0 - y / 72.0 * (
         1.0 - y / 110.0 * (1.0 - y / 156.0 * (1.0 - y / 210.0 * (1.0 - y / 272.0 * (
@@ -204,24 +204,11 @@ def _invert_opening(spec: ValveSpec, a: np.ndarray) -> np.ndarray:
         return np.arccos(1.0 - a) / (0.5 * math.pi)
     if spec.kind == "hot_gas":
         return (a * _HOT_GAS_SPAN + _HOT_GAS_OFFSET) ** (1.0 / _HOT_GAS_EXPONENT) - _HOT_GAS_EPS
-    # Ball: `_ball_inverse` on every element. An element that has converged is
-    # frozen, so each one takes the scalar iteration's steps and no others.
+    # Ball: `_ball_inverse` on every element, one Newton iteration for one command and
+    # a batch alike (no production caller converts batches: the runners and the
+    # conversion node take one command a control period)
     a = np.asarray(a, dtype=float)
-    x = np.where(a > 0.0, np.minimum(1.0, np.cbrt(_BALL_START * a)), 0.0)
-    active = a > 0.0
-    for _ in range(_BALL_MAX_STEPS):
-        if not active.any():
-            break
-        px = math.pi * x
-        f = np.where(x < _BALL_SERIES_BELOW, _ball_series(px) / math.pi,
-                     x - np.sin(px) / math.pi) - a
-        s = np.sin(0.5 * px)
-        slope = 2.0 * s * s
-        step = np.where(slope > 0.0, f / np.where(slope > 0.0, slope, 1.0), 0.0)
-        x_new = np.maximum(x - step, 0.0)
-        x = np.where(active, x_new, x)
-        active = active & ~(np.abs(step) <= _BALL_STEP_TOL * np.maximum(x_new, 1e-300))
-    return x
+    return np.array([_ball_inverse(v) for v in a.ravel().tolist()]).reshape(a.shape)
 
 
 def angle(spec: ValveSpec, u) -> np.ndarray:
