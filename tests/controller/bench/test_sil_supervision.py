@@ -66,8 +66,10 @@ def test_a_node_stopped_mid_run_fails_the_run_naming_it(ros_env, tmp_path, node,
     out = tmp_path / "run"
     # the recorder, asked to stop, records what still comes for up to 2 s (its drain) and
     # is no link of the lockstep chain: a run long enough that it ends before the run does
+    # (10 s simulated, 4 s of wall or more at the graph's 2 to 2.5 times real time: 5 s
+    # ran out within the drain in one CI run, which then completed)
     drain_s = 2.0 if node == "recorder" and sig != signal.SIGKILL else 0.0
-    proc = _launch(ros_env, out, *(("--t-end", "5.0") if node == "recorder" else ()))
+    proc = _launch(ros_env, out, *(("--t-end", "10.0") if node == "recorder" else ()))
     pids = _wait_until_running(proc, out)
     t_signal = time.monotonic()
     os.kill(pids[node], sig)
