@@ -1,13 +1,14 @@
 """Test peer that plays the neighbours of one node and records its answers.
 
 python tests/helpers/graph_drive.py actuator OUT.json  - plays the plant (ticks) and the
-    conversion (a step angle command at t_start), records /lpre/valve_angles
+    conversion (a step angle command at t_start), records /lpre/valve_angles (list
+    "ticks") and /lpre/valve_angles_period (list "periods")
 python tests/helpers/graph_drive.py conversion OUT.json - sends section commands,
     records the angle commands
 python tests/helpers/graph_drive.py plant OUT.json OPEN - plays the actuator and the
     controller's sequence commands (every one given) on each control instant's
     /lpre/state_sampled: holds the start angles, or opens VGH by OPEN rad at once;
-    records /lpre/outputs
+    records /lpre/outputs (the angles a period at a time, as the actuator sends them)
 Each drives a node started with t_start_s 1.5 (CFG, the continuous window).
 """
 
@@ -43,8 +44,9 @@ def spin_until(node, cond, timeout=10.0) -> None:
         rclpy.spin_once(node, timeout_sec=0.01)
 
 
-def drive_actuator(node, out: list) -> None:
+def drive_actuator(node, out: list, periods: list) -> None:
     VectorInput(node, itf.TOPIC_ANGLES, lambda t, v: out.append([t, *v.tolist()]))
+    VectorInput(node, itf.TOPIC_ANGLES_PERIOD, lambda t, v: periods.append([t, *v.tolist()]))
     pub_state = vector_publisher(node, itf.TOPIC_STATE)
     pub_cmd = vector_publisher(node, itf.TOPIC_ANGLES_CMD)
     wait_subscribers(node, pub_state)
@@ -79,7 +81,7 @@ def drive_plant(node, out: list, open_rad: float) -> None:
     # the control instants drive a lockstep period, as the controller and the actuator do:
     # the plant publishes the period's other states only after the next instant
     state = VectorInput(node, itf.TOPIC_STATE_SAMPLED)
-    pub = vector_publisher(node, itf.TOPIC_ANGLES)
+    pub = vector_publisher(node, itf.TOPIC_ANGLES_PERIOD)
     pub_events = vector_publisher(node, itf.TOPIC_SEQUENCE_EVENTS)
     servo, _ = servo_at_start(CFG)
     alpha = servo.alpha + np.array([0.0, 0.0, open_rad, 0.0, 0.0])
@@ -92,8 +94,8 @@ def drive_plant(node, out: list, open_rad: float) -> None:
             k = CFG.tick_index(state.t)
             if k > done["k"] and k < CFG.n_ticks:
                 publish_vector(pub_events, state.t, np.ones(3), itf.TOPIC_SEQUENCE_EVENTS)
-                for j in range(k, min(k + CFG.ticks_per_control, CFG.n_ticks)):
-                    publish_vector(pub, CFG.tick_time(j), alpha, itf.TOPIC_ANGLES)
+                publish_vector(pub, state.t, np.tile(alpha, CFG.ticks_per_control),
+                               itf.TOPIC_ANGLES_PERIOD)
                 done["k"] = k
 
 
@@ -103,7 +105,9 @@ def main() -> None:
     node = rclpy.create_node(f"drive_{role}")
     out: list = []
     if role == "actuator":
-        drive_actuator(node, out)
+        periods: list = []
+        drive_actuator(node, out, periods)
+        out = {"ticks": out, "periods": periods}  # type: ignore[assignment]
     elif role == "conversion":
         drive_conversion(node, out)
     else:

@@ -25,6 +25,7 @@ from lpre_plant.model.valves import nominal_angles, section_max
 CFG = RunConfig()
 VALUES = {itf.TOPIC_STATE: np.full(12, 1.1), itf.TOPIC_STATE_SAMPLED: np.full(12, 1.1),
           itf.TOPIC_ANGLES: nominal_angles(),
+          itf.TOPIC_ANGLES_PERIOD: np.tile(nominal_angles(), itf.DEFAULT_PERIOD_TICKS),
           itf.TOPIC_ANGLES_CMD: nominal_angles(), itf.TOPIC_SECTIONS_CMD: 0.5 * section_max(),
           itf.TOPIC_REFERENCE: np.concatenate([np.ones(12), 0.5 * section_max()]),
           # a feasible setpoint no throttle run publishes (MR_PI 5.3): were it taken, the

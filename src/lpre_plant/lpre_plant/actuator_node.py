@@ -4,10 +4,14 @@ The servo loop is internal to the valve: between two control ticks its
 motion depends only on the command it holds, not on the engine. So in
 lockstep, when the /lpre/valve_angles_cmd stamped at control tick t_k
 arrives, it steps the servos through the whole control period and publishes
-the actual angles of ticks t_k .. t_k+9 on /lpre/valve_angles, each stamped
-with its tick: every input the plant needs for those ticks is then in, with
-one round trip per control period instead of one per tick. In realtime mode
-it steps one tick per /lpre/state with the latest command. Its servos start
+the actual angles of ticks t_k .. t_k+9 at once on /lpre/valve_angles_period,
+the plant's input (one message stamped t_k: every input the plant needs for
+those ticks, one round trip per control period instead of one per tick), then
+each on /lpre/valve_angles stamped with its tick, what the recording keeps. A
+period cut short by the run's end still carries all its ticks (the servo
+steps on; the plant integrates those before the end), /lpre/valve_angles only
+those. In realtime mode it steps one tick per /lpre/state with the latest
+command and publishes /lpre/valve_angles alone. Its servos start
 where the open-loop sequence of the run's seed left them at t_start.
 
 Run: python -m lpre_plant.actuator_node [--ros-args -p seed:=3 ...]
@@ -17,6 +21,7 @@ from __future__ import annotations
 
 import sys
 
+import numpy as np
 from rclpy.node import Node
 
 from lpre_plant.graph import contract as itf
@@ -52,7 +57,15 @@ class ActuatorNode(Node):
         self.pub = vector_publisher(self, itf.TOPIC_ANGLES)
         self.cmd_in: VectorInput | None = None
         extra = declare_extra_subscribers(self)
-        self.ready = WhenMatched(self, [(self.pub, 1 + extra)], self.on_plant_listening)
+        if self.mode == RunMode.LOCKSTEP:
+            # the plant takes the period's message; the recorder (extra) the ticks'
+            self.pub_period = vector_publisher(
+                self, itf.TOPIC_ANGLES_PERIOD,
+                itf.period_angle_names(self.config.ticks_per_control))
+            wants = [(self.pub_period, 1), (self.pub, extra)]
+        else:
+            wants = [(self.pub, 1 + extra)]
+        self.ready = WhenMatched(self, wants, self.on_plant_listening)
         if self.mode == RunMode.REALTIME:  # lockstep needs no state: the commands drive it
             self.state_in = VectorInput(self, itf.TOPIC_STATE, self.on_state, rule=TickSequence(
                 self.config.t_start_s, self.config.tick_s, self.config.t_end_s,
@@ -76,9 +89,12 @@ class ActuatorNode(Node):
                                     "holding it from the next tick on")
             return
         cfg = self.config
+        if k >= cfg.n_ticks:  # the final instant's command: no tick follows it
+            return
+        alphas = [self.servo.step(self.cmd, cfg.tick_s) for _ in range(cfg.ticks_per_control)]
+        self.pub_period.publish_values(t, np.concatenate(alphas))
         for i in range(min(cfg.ticks_per_control, cfg.n_ticks - k)):
-            alpha = self.servo.step(self.cmd, cfg.tick_s)
-            publish_vector(self.pub, cfg.tick_time(k + i), alpha, itf.TOPIC_ANGLES)
+            publish_vector(self.pub, cfg.tick_time(k + i), alphas[i], itf.TOPIC_ANGLES)
             self.ticks += 1
 
     def on_state(self, t: float, _x) -> None:

@@ -15,6 +15,8 @@ faults (parameter `faults`) act in the compiled plant.
 
 * lockstep (default): it waits for those angles and commands; a tick that does
   not get them within input_timeout_s is an error naming the node and the tick.
+  The angles come a control period at a time, on /lpre/valve_angles_period (the
+  actuator's copy of the period's /lpre/valve_angles in one message).
   A control instant's /lpre/state_sampled and /lpre/outputs go out first, the
   /lpre/state of the ticks since the last instant and the instant's /clock after
   them (`publish_tick`).
@@ -102,10 +104,19 @@ class PlantNode(Node):
         self.angles: dict[int, object] = {}
         self.events: dict[int, object] = {}
         self.latest_angles = servo.alpha.copy()  # realtime: held until the actuator speaks
-        # lockstep: the angles of tick 0, 1, 2, ... each once; realtime: any in the span
-        self.angles_in = VectorInput(self, itf.TOPIC_ANGLES, self.on_angles, rule=TickSequence(
-            self.config.t_start_s, self.config.tick_s, self.config.t_end_s,
-            lockstep=self.mode == RunMode.LOCKSTEP))
+        # lockstep: the angles of control period 0, 1, 2, ... each once, a message a
+        # period; realtime: a tick's at a time, any in the span
+        cfg = self.config
+        if self.mode == RunMode.LOCKSTEP:
+            self.angles_topic = itf.TOPIC_ANGLES_PERIOD
+            self.angles_in = VectorInput(
+                self, itf.TOPIC_ANGLES_PERIOD, self.on_period_angles,
+                rule=TickSequence(cfg.t_start_s, cfg.control_period_s, cfg.t_end_s),
+                names=itf.period_angle_names(cfg.ticks_per_control))
+        else:
+            self.angles_topic = itf.TOPIC_ANGLES
+            self.angles_in = VectorInput(self, itf.TOPIC_ANGLES, self.on_angles, rule=TickSequence(
+                cfg.t_start_s, cfg.tick_s, cfg.t_end_s, lockstep=False))
         # the sequence's discrete commands: one per control instant (lockstep), any (realtime)
         self.events_in = VectorInput(self, itf.TOPIC_SEQUENCE_EVENTS, self.on_events,
                                      rule=TickSequence(self.config.t_start_s,
@@ -114,11 +125,17 @@ class PlantNode(Node):
                                                        lockstep=self.mode == RunMode.LOCKSTEP))
         self.executor_ = SingleThreadedExecutor()
         self.executor_.add_node(self)
-        self.pump = InputPump(self, self.executor_, {itf.TOPIC_ANGLES, itf.TOPIC_SEQUENCE_EVENTS})
+        self.pump = InputPump(self, self.executor_, {self.angles_topic, itf.TOPIC_SEQUENCE_EVENTS})
 
     def on_angles(self, t: float, alpha) -> None:
         self.angles[self.config.tick_index(t)] = alpha
         self.latest_angles = alpha
+
+    def on_period_angles(self, t: float, flat) -> None:
+        """Lockstep: the angles of the control period that starts at t, tick by tick."""
+        k, n = self.config.tick_index(t), len(itf.ANGLE_NAMES)
+        for i, alpha in enumerate(flat.reshape(-1, n)):
+            self.angles[k + i] = alpha
 
     def on_events(self, t: float, levels) -> None:
         if self.mode == RunMode.REALTIME:
@@ -127,9 +144,8 @@ class PlantNode(Node):
             self.events[self.config.tick_index(t)] = levels
 
     def _wait_for(self, inbox: dict, k: int, timeout_s: float) -> bool:
-        """Lockstep: until the input stamped for tick k is in `inbox` (served by the pump,
-        which returns once it is: the actuator sends a whole control period of angles at
-        once, and tick k need not wait for the rest)."""
+        """Lockstep: until the input for tick k is in `inbox` (served by the pump, which
+        returns once it is)."""
         deadline = time.monotonic() + timeout_s
         while k not in inbox:
             if time.monotonic() > deadline:
@@ -148,7 +164,8 @@ class PlantNode(Node):
     def wait_until_ready(self) -> bool:
         """Wait for the start gate (when one is named: no time limit, the launcher
         supervises), then until the controller (and the recorder, when counted) listen to
-        /lpre/state and the actuator publishes /lpre/valve_angles."""
+        /lpre/state and the actuator publishes the angles (/lpre/valve_angles_period in
+        lockstep)."""
         if self.start_gate:
             self._spin_until(lambda: os.path.exists(self.start_gate), float("inf"))
             self.get_logger().info("start gate open")
@@ -158,7 +175,7 @@ class PlantNode(Node):
             and self.pub_clock.get_subscription_count() >= self.extra
             and self.pub_outputs.get_subscription_count() >= self.outputs_subscribers
             and (self.pub_true is None or self.pub_true.get_subscription_count() >= self.extra)
-            and self.count_publishers(itf.TOPIC_ANGLES) >= 1
+            and self.count_publishers(self.angles_topic) >= 1
             and self.count_publishers(itf.TOPIC_SEQUENCE_EVENTS) >= 1, self.ready_timeout_s)
         if ok:
             self.get_logger().info("graph matched")
@@ -205,8 +222,8 @@ class PlantNode(Node):
                       f"{itf.TOPIC_STATE_SAMPLED} (need {self.controllers + self.extra}), "
                       f"{self.pub_state.get_subscription_count()} on "
                       f"{itf.TOPIC_STATE} (need {self.state_subscribers}), "
-                      f"{self.count_publishers(itf.TOPIC_ANGLES)} publisher(s) on "
-                      f"{itf.TOPIC_ANGLES}")
+                      f"{self.count_publishers(self.angles_topic)} publisher(s) on "
+                      f"{self.angles_topic}")
             return 3
         log.info(f"ready: {self.mode} run, seed {cfg.seed}, {cfg.t_start_s} s to {cfg.t_end_s} s")
         wall0 = time.monotonic()
@@ -228,7 +245,7 @@ class PlantNode(Node):
                         return 4
                     self.plant.apply_events(t, self.events.pop(k))
                 if not self._wait_for(self.angles, k, self.input_timeout_s):
-                    log.error(f"no {itf.TOPIC_ANGLES} from the actuator for tick {k} "
+                    log.error(f"no {self.angles_topic} from the actuator for tick {k} "
                               f"(t = {t:.3f} s) within {self.input_timeout_s} s; stopping")
                     return 4
                 alpha = self.angles.pop(k)

@@ -41,6 +41,8 @@ def test_run_sil_nominal_mpc_writes_recording_kpis_and_plots(ros_env, tmp_path):
     # the start command on (the whole start-up through the graph)
     assert counts["/lpre/state"] == 3001  # every tick from 0 s to 3 s
     assert counts["/lpre/valve_angles"] == 3000  # one per integrated tick
+    # the plant's copy of them, a period a message, is not recorded (the same values)
+    assert "/lpre/valve_angles_period" not in counts
     # the controller's input and the lockstep /clock: each control instant, t_end included
     for topic in ("/lpre/valve_sections_cmd", "/lpre/valve_angles_cmd",
                   "/lpre/controller_status", "/lpre/outputs", "/lpre/sequence_events",

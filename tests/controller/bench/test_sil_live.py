@@ -57,8 +57,9 @@ def test_a_client_watches_the_run_live_and_gets_what_is_recorded(ros_env, tmp_pa
     try:
         client.pump(lambda: itf.TOPIC_STATE in client.channels, 20.0)
         client.pump_for(0.5)
-        graph_topics = {itf.TOPIC_CLOCK, *itf.VECTOR_TOPICS}
+        graph_topics = set(itf.recorded_topics())  # what the recording holds
         assert graph_topics <= set(client.channels)
+        assert itf.TOPIC_ANGLES_PERIOD not in client.channels
         for topic in graph_topics:  # each with the ROS 2 message definition the app decodes
             channel = client.channels[topic]
             assert channel["encoding"] == "cdr" and channel["schemaEncoding"] == "ros2msg"

@@ -94,6 +94,25 @@ def test_angles_within_the_valve_travel_and_sections_within_bounds():
         "ok", Cause.OUT_OF_RANGE, Cause.OUT_OF_RANGE]
 
 
+def test_a_periods_angles_each_within_the_travel_in_the_runs_tick_count():
+    """/lpre/valve_angles_period: every tick's angles checked (the detail names the tick),
+    a run with 5 ticks a period takes its own names and drops the default's 10."""
+    rule = TickSequence(1.5, 0.01, 1.62)
+    adm = Admission(itf.TOPIC_ANGLES_PERIOD, None, rule)
+    names = itf.period_angle_names(itf.DEFAULT_PERIOD_TICKS)
+    good = np.tile(0.5 * ALPHA_MAX, itf.DEFAULT_PERIOD_TICKS)
+    bad = good.copy()
+    bad[5 * 7 + 2] = 1.01 * ALPHA_MAX[2]  # tick 7, VGH
+    verdicts = [adm.admit(itf.pack(1.5, v, names)) for v in (bad, good)]
+    assert verdicts[0][0] is Cause.OUT_OF_RANGE and verdicts[0][1].startswith("tick 7: ")
+    assert np.array_equal(verdicts[1][1], good)
+    five = itf.period_angle_names(5)
+    short = Admission(itf.TOPIC_ANGLES_PERIOD, None, TickSequence(1.5, 0.005, 1.62),
+                      names=five)
+    assert causes(short, [itf.pack(1.5, good, names), itf.pack(1.5, good[:25], five)]) == [
+        Cause.MALFORMED, "ok"]
+
+
 def test_malformed_messages_are_malformed():
     adm = Admission(itf.TOPIC_STATE, None, ticks())
     msg = state(1.5)

@@ -70,6 +70,7 @@ def test_registry_covers_every_vector_topic_with_its_qos():
         "/lpre/valve_sections_cmd": itf.SECTION_NAMES,
         "/lpre/valve_angles_cmd": itf.ANGLE_NAMES,
         "/lpre/valve_angles": itf.ANGLE_NAMES,
+        "/lpre/valve_angles_period": itf.period_angle_names(10),
         "/lpre/controller_status": itf.CONTROLLER_STATUS_NAMES,
     }
     assert {topic: entry.names for topic, entry in itf.VECTOR_TOPICS.items()} == expected
@@ -81,6 +82,24 @@ def test_registry_covers_every_vector_topic_with_its_qos():
     assert itf.qos_for("/clock") == itf.CLOCK_QOS
     with pytest.raises(KeyError, match=r"unknown topic '/lpre/nope'; known topics: /clock, "):
         itf.qos_for("/lpre/nope")
+
+
+def test_a_periods_angles_are_named_tick_by_tick_and_not_recorded():
+    from lpre_plant.model.open_loop_run import CONTROL_PERIOD_S, PLANT_TICK_S
+
+    assert itf.DEFAULT_PERIOD_TICKS == round(CONTROL_PERIOD_S / PLANT_TICK_S)
+    names = itf.period_angle_names(2)
+    assert names == ("alpha_VCH_0", "alpha_VCO_0", "alpha_VGH_0", "alpha_VGO_0",
+                     "alpha_VGC_0", "alpha_VCH_1", "alpha_VCO_1", "alpha_VGH_1",
+                     "alpha_VGO_1", "alpha_VGC_1")
+    for bad in (0, -1, 2.0, True):
+        with pytest.raises(MessageError, match="whole number of ticks"):
+            itf.period_angle_names(bad)
+    assert itf.owners_of(itf.TOPIC_ANGLES_PERIOD) == itf.owners_of(itf.TOPIC_ANGLES)
+    # the recording holds every vector topic but the per-period copy of the angles
+    recorded = itf.recorded_topics()
+    assert recorded[0] == "/clock"
+    assert set(recorded[1:]) == set(itf.VECTOR_TOPICS) - {itf.TOPIC_ANGLES_PERIOD}
 
 
 @pytest.mark.ros

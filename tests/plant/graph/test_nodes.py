@@ -196,8 +196,16 @@ def test_actuator_follows_a_step_as_a_rate_limited_second_order_servo(
     act = ros_processes(["-m", "lpre_plant.actuator_node", *params(t_start_s=1.5)], ros_env)
     drive = ros_processes([HELPERS / "graph_drive.py", "actuator", tmp_path / "a.json"], ros_env)
     assert wait_exit(drive, 90) == 0, drive.transcript() + act.transcript()
-    got = np.array(json.loads((tmp_path / "a.json").read_text()))
+    recorded = json.loads((tmp_path / "a.json").read_text())
+    got = np.array(recorded["ticks"])
     assert got.shape == (400, 6)
+    # the plant's copy, a control period a message: the same angles, stamped at the
+    # period's first tick
+    periods = np.array(recorded["periods"])
+    assert periods.shape[1] == 1 + 5 * RunConfig().ticks_per_control
+    assert len(periods) >= 40
+    assert np.array_equal(periods[:40, 0], got[::10, 0])
+    assert np.array_equal(periods[:40, 1:].reshape(400, 5), got[:, 1:])
     # the same servo stepped in process gives the same angles (second order, limits)
     servo, cmd0 = servo_at_start(RunConfig())
     step = np.minimum(cmd0 + np.array([0.02, 0.02, 0.6, 0.6, 0.02]),  # as graph_drive sends
@@ -246,7 +254,7 @@ def test_plant_outputs_respond_to_the_valve_angles(ros_processes, ros_env, tmp_p
 
 #: The topics of the keyed graph run with a hostile publisher each, and the node whose
 #: final line counts its drops (the probe, a keyed subscriber too, drops them as well).
-HOSTILE_TOPICS = {"/lpre/state_sampled": "controller", "/lpre/valve_angles": "plant",
+HOSTILE_TOPICS = {"/lpre/state_sampled": "controller", "/lpre/valve_angles_period": "plant",
                   "/lpre/reference": "controller", "/lpre/valve_sections_cmd": "conversion",
                   "/lpre/valve_angles_cmd": "actuator"}
 
@@ -270,7 +278,7 @@ def started_when(proc, text: str, timeout_s: float) -> None:
 def test_a_keyed_graph_drops_every_hostile_message_and_runs_the_clean_run(
         ros_processes, ros_env, tmp_path, in_process_runs):
     """Hostile publishers on every input topic of the lockstep loop at once,
-    /lpre/state_sampled, /lpre/valve_angles, /lpre/reference, /lpre/valve_sections_cmd and
+    /lpre/state_sampled, /lpre/valve_angles_period, /lpre/reference, /lpre/valve_sections_cmd and
     /lpre/valve_angles_cmd (false future ticks, duplicates, the past, forged codes, wrong
     size and labels, a label that is not UTF-8, NaN/Inf, 1e300 and 1e10 stamps): with the
     run's key the nodes drop and count them all (each receiving node's final line), and

@@ -71,7 +71,9 @@ def test_every_topic_is_advertised_with_its_ros2_schema_and_a_named_json_channel
         assert channel["schema"] == message_definition(msgtype_for(topic))
     assert re.search(r"^float64\[\] +data", client.channels[itf.TOPIC_STATE]["schema"], re.M)
     assert named_topic(itf.TOPIC_CLOCK) not in client.channels  # /clock is no vector
-    for topic, entry in itf.VECTOR_TOPICS.items():
+    assert itf.TOPIC_ANGLES_PERIOD not in DEFAULT_TOPICS  # the per-tick angles are shown
+    for topic in DEFAULT_TOPICS[1:]:
+        entry = itf.VECTOR_TOPICS[topic]
         channel = client.channels[named_topic(topic)]
         assert channel["encoding"] == "json" and channel["schemaEncoding"] == "jsonschema"
         schema = json.loads(channel["schema"])

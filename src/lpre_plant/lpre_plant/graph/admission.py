@@ -189,6 +189,20 @@ def _angles(v: np.ndarray) -> str | None:
     return _within(itf.ANGLE_NAMES, v, 0.0, _ALPHA_HI, "the valve travel")
 
 
+def _period_angles(v: np.ndarray) -> str | None:
+    """A control period's angles (/lpre/valve_angles_period): each tick's within the
+    valve travel, as on /lpre/valve_angles."""
+    n = len(_ALPHA_HI_T)
+    if v.size % n:
+        return f"{v.size} angles are not whole ticks of {n} valves"
+    ticks = v.size // n
+    if _inside(v, _ALPHA_LO_T * ticks, _ALPHA_HI_T * ticks):
+        return None
+    rows = v.reshape(ticks, n)
+    return "; ".join(f"tick {i}: {why}" for i, row in enumerate(rows)
+                     if (why := _angles(row)) is not None)
+
+
 def _reference(v: np.ndarray) -> str | None:
     n = len(itf.STATE_NAMES)
     return _equilibrium_states(v[:n]) or _sections(v[n:])
@@ -211,6 +225,7 @@ _RANGES: Mapping[str, RangeCheck] = {
     itf.TOPIC_SECTIONS_CMD: _sections,
     itf.TOPIC_ANGLES_CMD: _angles,
     itf.TOPIC_ANGLES: _angles,
+    itf.TOPIC_ANGLES_PERIOD: _period_angles,
     itf.TOPIC_SETPOINT: _setpoint,
     itf.TOPIC_SEQUENCE_EVENTS: _levels,
 }
@@ -225,14 +240,16 @@ class Admission:
     """Owner, code, stamp and range checks of one subscription (see the module text).
 
     key: the run's key (None: a node started alone; unsigned messages are taken and
-    codes not checked). rule: the stamps expected (None: any finite stamp). The counts of
+    codes not checked). rule: the stamps expected (None: any finite stamp). names: the
+    vector's element names when the run's differ from the contract's default (a period's
+    angles in a run with another tick: contract.period_angle_names). The counts of
     each cause are in `dropped`; `taken` counts what passed.
     """
 
     def __init__(self, topic: str, key: bytes | None, rule: StampRule | None = None,
-                 check_range: bool = True) -> None:
+                 check_range: bool = True, names: tuple[str, ...] | None = None) -> None:
         self.topic = topic
-        self.names = itf.VECTOR_TOPICS[topic].names
+        self.names = itf.VECTOR_TOPICS[topic].names if names is None else names
         self.owners = itf.owners_of(topic)
         self.key = key
         self.rule = rule

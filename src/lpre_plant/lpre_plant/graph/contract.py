@@ -34,6 +34,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "ANGLE_NAMES",
+    "DEFAULT_PERIOD_TICKS",
     "CLOCK_QOS",
     "CONTROLLER_STATUS_NAMES",
     "DATA_QOS",
@@ -54,6 +55,7 @@ __all__ = [
     "STATE_NAMES",
     "TOPIC_ANGLES",
     "TOPIC_ANGLES_CMD",
+    "TOPIC_ANGLES_PERIOD",
     "TOPIC_CLOCK",
     "TOPIC_CONTROLLER_STATUS",
     "TOPIC_OUTPUTS",
@@ -71,6 +73,8 @@ __all__ = [
     "VectorTopic",
     "label_for",
     "owners_of",
+    "period_angle_names",
+    "recorded_topics",
     "pack",
     "packed_data",
     "qos_for",
@@ -87,6 +91,21 @@ SECTION_NAMES: tuple[str, ...] = _MODEL_SECTION_NAMES
 
 #: alpha, valve angles in rad, same valve order as SECTION_NAMES.
 ANGLE_NAMES: tuple[str, ...] = tuple("alpha_" + name[2:] for name in SECTION_NAMES)
+
+#: Ticks in a control period of the default run: CONTROL_PERIOD_S / PLANT_TICK_S of
+#: model.open_loop_run, 10 ms / 1 ms (a test checks that they agree). A run with another
+#: tick names its own count (`period_angle_names`).
+DEFAULT_PERIOD_TICKS = 10
+
+
+def period_angle_names(ticks: int) -> tuple[str, ...]:
+    """The element names of a control period's valve angles (/lpre/valve_angles_period):
+    ANGLE_NAMES of the period's first tick with the suffix ``_0``, then those of the next
+    tick with ``_1``, ..., up to ``_{ticks - 1}``."""
+    if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 1:
+        raise MessageError(f"a control period has a whole number of ticks >= 1, got {ticks!r}")
+    return tuple(f"{name}_{i}" for i in range(ticks) for name in ANGLE_NAMES)
+
 
 #: Setpoint: chamber pressure (non-dim) and the three mixture ratios.
 SETPOINT_NAMES: tuple[str, ...] = ("p_CC_r", "MR_PI_r", "MR_CC_r", "MR_GG_r")
@@ -178,6 +197,12 @@ TOPIC_STATE_TRUE = "/lpre/state_true"
 #: integrated, before that period's other ticks go out on /clock and /lpre/state, so the
 #: controller, conversion and actuator work while the plant publishes them.
 TOPIC_STATE_SAMPLED = "/lpre/state_sampled"
+#: /lpre/valve_angles of a whole control period in one message, the plant's input in
+#: lockstep: stamped at the period's first tick, the angles of each of its ticks in tick
+#: order (`period_angle_names`). The actuator sends it before the same values go out tick
+#: by tick on /lpre/valve_angles, which is what the recording keeps: the plant then takes
+#: one message a period instead of ten (docs/benchmarks.md). Not recorded (`recorded`).
+TOPIC_ANGLES_PERIOD = "/lpre/valve_angles_period"
 
 
 #: The node that publishes each topic (DESIGN.md "Topics"): the name its process gives
@@ -204,6 +229,7 @@ TOPIC_OWNERS: Mapping[str, tuple[str, ...]] = MappingProxyType({
     TOPIC_CONTROLLER_STATUS: (OWNER_CONTROLLER,),
     TOPIC_ANGLES_CMD: (OWNER_CONVERSION,),
     TOPIC_ANGLES: (OWNER_ACTUATOR,),
+    TOPIC_ANGLES_PERIOD: (OWNER_ACTUATOR,),
     TOPIC_SETPOINT: (OWNER_THROTTLE, OWNER_OPERATOR),
 })
 
@@ -252,12 +278,15 @@ CLOCK_QOS = QosSpec(depth=10)
 
 @dataclass(frozen=True)
 class VectorTopic:
-    """One Float64MultiArray topic: its element names, a short kind word, its QoS."""
+    """One Float64MultiArray topic: its element names (of the default run), a short kind
+    word, its QoS, and whether the recorder and the live view take it (`recorded`: False
+    for a topic that only carries, grouped for the loop, values another topic records)."""
 
     topic: str
     kind: str
     names: tuple[str, ...]
     qos: QosSpec
+    recorded: bool = True
 
     @property
     def label(self) -> str:
@@ -281,11 +310,18 @@ VECTOR_TOPICS: Mapping[str, VectorTopic] = _registry(
         VectorTopic(TOPIC_SECTIONS_CMD, "valve sections", SECTION_NAMES, DATA_QOS),
         VectorTopic(TOPIC_ANGLES_CMD, "valve angle commands", ANGLE_NAMES, DATA_QOS),
         VectorTopic(TOPIC_ANGLES, "valve angles", ANGLE_NAMES, DATA_QOS),
+        VectorTopic(TOPIC_ANGLES_PERIOD, "valve angles of a control period",
+                    period_angle_names(DEFAULT_PERIOD_TICKS), DATA_QOS, recorded=False),
         VectorTopic(
             TOPIC_CONTROLLER_STATUS, "controller status", CONTROLLER_STATUS_NAMES, DATA_QOS
         ),
     ]
 )
+
+def recorded_topics() -> tuple[str, ...]:
+    """/clock and the vector topics a recording holds, in contract order."""
+    return (TOPIC_CLOCK, *(t for t, entry in VECTOR_TOPICS.items() if entry.recorded))
+
 
 # Kind words for error messages when no topic is given (angle names: either angle topic).
 _KIND_BY_NAMES: Mapping[tuple[str, ...], str] = MappingProxyType(

@@ -87,16 +87,18 @@ class VectorInput:
     def __init__(self, node: Node, topic: str,
                  on_value: Callable[[float, np.ndarray], None] | None = None,
                  latest_only: bool = False, rule: StampRule | None = None,
-                 depth: int | None = None) -> None:
+                 depth: int | None = None, names: tuple[str, ...] | None = None) -> None:
         """latest_only: keep only the newest message in the reader's queue
         (depth 1), for a node that samples its input on its own clock.
         rule: the stamps expected (admission.TickSequence / NonDecreasing).
         depth: the reader's queue depth instead of the contract's (a latched topic read
-        with depth 1 lets a foreign publisher's latched sample hide the owner's)."""
+        with depth 1 lets a foreign publisher's latched sample hide the owner's).
+        names: the run's element names where they differ from the contract's default (a
+        period's angles: contract.period_angle_names)."""
         self.node, self.topic = node, topic
-        self.names = itf.VECTOR_TOPICS[topic].names
+        self.names = itf.VECTOR_TOPICS[topic].names if names is None else names
         self.on_value = on_value
-        self.admission = Admission(topic, node_key(), rule)
+        self.admission = Admission(topic, node_key(), rule, names=self.names)
         self.t: float | None = None
         self.value: np.ndarray | None = None
         self.received = 0
@@ -163,9 +165,9 @@ class VectorPublisher:
     `publish_values` sends the serialized bytes (graph.wire), the same bytes as a
     signed message object sent by `publish`, at less CPU."""
 
-    def __init__(self, node: Node, topic: str) -> None:
+    def __init__(self, node: Node, topic: str, names: tuple[str, ...] | None = None) -> None:
         self.topic = topic
-        self.names = itf.VECTOR_TOPICS[topic].names
+        self.names = itf.VECTOR_TOPICS[topic].names if names is None else names
         self.owner = node.get_name()
         self.key = node_key()
         self.pub = node.create_publisher(Float64MultiArray, topic,
@@ -217,9 +219,11 @@ def declare_extra_subscribers(node: Node) -> int:
     return int(node.declare_parameter("extra_subscribers", 0).value)
 
 
-def vector_publisher(node: Node, topic: str) -> VectorPublisher:
-    """The node's publisher of a vector topic (signing when keyed)."""
-    return VectorPublisher(node, topic)
+def vector_publisher(node: Node, topic: str,
+                     names: tuple[str, ...] | None = None) -> VectorPublisher:
+    """The node's publisher of a vector topic (signing when keyed); `names` where the
+    run's element names differ from the contract's default (VectorPublisher)."""
+    return VectorPublisher(node, topic, names)
 
 
 def publish_vector(pub, t: float, values: Sequence[float] | np.ndarray, topic: str) -> None:

@@ -53,7 +53,7 @@ def input_topics() -> tuple[str, ...]:
 
     return (itf.TOPIC_CLOCK, itf.TOPIC_SETPOINT, itf.TOPIC_REFERENCE, itf.TOPIC_STATE,
             itf.TOPIC_STATE_SAMPLED, itf.TOPIC_SECTIONS_CMD, itf.TOPIC_ANGLES_CMD,
-            itf.TOPIC_ANGLES, itf.TOPIC_SEQUENCE_EVENTS)
+            itf.TOPIC_ANGLES, itf.TOPIC_ANGLES_PERIOD, itf.TOPIC_SEQUENCE_EVENTS)
 
 
 @dataclass(frozen=True)

@@ -55,8 +55,8 @@ __all__ = [
 DEFAULT_HOST = "127.0.0.1"
 #: The Foxglove app's default port for a "Foxglove WebSocket" connection.
 DEFAULT_PORT = 8765
-#: /clock and every vector topic of the contract, as the recorder records them.
-DEFAULT_TOPICS: tuple[str, ...] = (itf.TOPIC_CLOCK, *itf.VECTOR_TOPICS)
+#: /clock and the vector topics of the contract, those the recorder records.
+DEFAULT_TOPICS: tuple[str, ...] = itf.recorded_topics()
 #: The JSON channel of a vector topic with named fields is ``TOPIC + NAMED_SUFFIX``.
 NAMED_SUFFIX = "/named"
 #: Wall time between two broadcasts of the server time [s]: the app's playhead needs no

@@ -108,8 +108,9 @@ __all__ = [
     "run",
 ]
 
-#: /clock and every vector topic of the contract.
-DEFAULT_TOPICS: tuple[str, ...] = (itf.TOPIC_CLOCK, *itf.VECTOR_TOPICS)
+#: /clock and every vector topic of the contract that a recording holds (all but the
+#: per-period copy of the valve angles: contract.VectorTopic.recorded).
+DEFAULT_TOPICS: tuple[str, ...] = itf.recorded_topics()
 _MESSAGE_CLASSES = {CLOCK_TYPE: Clock, VECTOR_TYPE: Float64MultiArray}
 #: The MCAP metadata record the recorder writes at close, and its key holding the log-time
 #: fallbacks as JSON ``{topic: {cause: count}}`` (causes: `lpre_plant.recording.cdr.STAMP_CAUSES`).
