@@ -4,14 +4,15 @@ fails a lockstep `sil.py` run, naming it; with --allow-foreign-publishers the ru
 the clean run (same KPIs), its kpis.json counting what the nodes dropped. The clean
 run's status names the reference in force.
 
-The intruder is on the domain before the launch, the case discovery is slowest for: a
-new participant may see it only at its next periodic announcement (3 s). The launcher
-waits for that before the plant starts (publishers.DISCOVERY_SETTLE_S). The nodes may
-learn of the intruder just as late, 3 s after they start, and the run must outlast that
-for the controller to receive the intruder's messages and drop them: it lasts 1.5 s
-(1.5 to 3 s), about 0.7 to 1.5 s of wall at 1 to 2 times real time, after a launch of
-4.5 s (a 1 s run, 0.5 s of wall once the graph ran twice as fast as real time, ended
-before the controller had heard the intruder in one CI run)."""
+The intruder is on the domain before the launch. With Fast DDS's default announcement
+period (3 s) the nodes may learn of it only 3 s after they start, and a run of 1.5 s
+lasts 0.5 s of wall at three times real time: in one CI run the run ended before the
+controller had heard the intruder (nothing misreported: the KPIs were the clean run's, but
+no drop to count). So this intruder announces itself every 0.25 s, as the run's nodes do
+(sil_graph.NODE_DISCOVERY_PROFILE), and every node hears it within a fraction of a second
+of its start, seconds before the plant's first tick: the drops no longer depend on how
+fast the graph runs. The launcher's watch with a peer on the default period is tested in
+tests/plant/graph/test_node_parameters.py."""
 
 from __future__ import annotations
 
@@ -43,8 +44,12 @@ def _kpi_values(out: Path) -> dict:
 
 
 def test_a_foreign_publisher_fails_the_run_unless_allowed(ros_env, ros_processes, tmp_path):
+    from lpre_controller.bench.sil_graph import FASTDDS_PROFILES_ENV, NODE_DISCOVERY_PROFILE
+
+    profile = tmp_path / "intruder.xml"
+    profile.write_text(NODE_DISCOVERY_PROFILE)
     intruder = ros_processes([HELPERS / "graph_hostile.py", "/lpre/state_sampled", "--period-s",
-                              "0.05"], ros_env)
+                              "0.05"], {**ros_env, FASTDDS_PROFILES_ENV: str(profile)})
     intruder.wait_for_line(lambda line: "intruder ready" in line, 30)
 
     refused = _sil(ros_env, tmp_path / "refused")

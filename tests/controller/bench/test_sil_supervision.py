@@ -64,12 +64,13 @@ def _assert_no_traceback(out: Path, text: str) -> None:
 @pytest.mark.parametrize("node", NODES)
 def test_a_node_stopped_mid_run_fails_the_run_naming_it(ros_env, tmp_path, node, sig):
     out = tmp_path / "run"
-    # the recorder, asked to stop, records what still comes for up to 2 s (its drain) and
-    # is no link of the lockstep chain: a run long enough that it ends before the run does
-    # (10 s simulated, 4 s of wall or more at the graph's 2 to 2.5 times real time: 5 s
-    # ran out within the drain in one CI run, which then completed)
+    # the recorder, asked to stop, records what still comes for up to 2 s (its drain); it
+    # and the preprocessor are no link of the lockstep chain, so the run goes on without
+    # them: a run long enough that they end before it does (15 s simulated, 5 s of wall
+    # or more at the graph's 2 to 3 times real time: 5 s ran out within the drain in one
+    # CI run, which then completed). It costs nothing: the run fails once a node has ended
     drain_s = 2.0 if node == "recorder" and sig != signal.SIGKILL else 0.0
-    proc = _launch(ros_env, out, *(("--t-end", "10.0") if node == "recorder" else ()))
+    proc = _launch(ros_env, out, "--t-end", "15.0")
     pids = _wait_until_running(proc, out)
     t_signal = time.monotonic()
     os.kill(pids[node], sig)
