@@ -68,7 +68,7 @@ from lpre_plant.model.nlss import engine_scaling
 from lpre_plant.model.parameters import build_engine
 from lpre_plant.model.run_config import RunMode, initial_command_sections
 
-__all__ = ["ControllerNode", "main"]
+__all__ = ["ControllerNode", "main", "step_time_line"]
 
 
 def _param_value(v):
@@ -140,6 +140,11 @@ class ControllerNode(Node):
         self.extra = declare_extra_subscribers(self)
         self.deadline_misses = 0
         self.steps = 0
+        # each closed-loop step's CPU time [ms] (this thread's, time.thread_time): set
+        # against the wall time the status reports, it tells a slow step from one that
+        # was not running (the final lines, `step_time_line`)
+        self.step_cpu_ms: list[float] = []
+        self.step_wall_ms: list[float] = []
         self.next_instant = 0  # realtime: index of the next control instant
 
     def _now(self) -> float | None:
@@ -287,7 +292,11 @@ class ControllerNode(Node):
             self.get_logger().info(f"t = {t:.3f} s: hand-over from the start sequence to "
                                    f"the {self.kind} controller")
         try:
-            return self.controller.step(x, t)
+            c0, w0 = time.thread_time(), time.perf_counter()
+            out = self.controller.step(x, t)
+            self.step_cpu_ms.append(1e3 * (time.thread_time() - c0))
+            self.step_wall_ms.append(1e3 * (time.perf_counter() - w0))
+            return out
         except ControllerError as err:
             self.get_logger().error(f"t = {t:.3f} s: controller failed ({err}); holding")
             return self.u_prev, None
@@ -302,7 +311,19 @@ def _serve(node: ControllerNode) -> None:
         node.get_logger().info("the plant has left the graph (no /clock publisher)")
 
 
+def step_time_line(wall_ms: list[float], cpu_ms: list[float]) -> str:
+    """The final line on the closed-loop steps' times: wall (as the status reports it,
+    plus the node's call) and this thread's CPU time, median and 99th percentile [ms]."""
+    if not wall_ms:
+        return "[lpre_controller] closed-loop steps: none"
+    w, c = np.asarray(wall_ms), np.asarray(cpu_ms)
+    return (f"[lpre_controller] closed-loop steps: {w.size}, wall median {np.median(w):.3f} "
+            f"p99 {np.percentile(w, 99):.3f} ms, CPU median {np.median(c):.3f} "
+            f"p99 {np.percentile(c, 99):.3f} ms")
+
+
 def _report(node: ControllerNode) -> None:
+    print(step_time_line(node.step_wall_ms, node.step_cpu_ms), flush=True)
     print(f"[lpre_controller] stopping after {node.steps} steps: "
           f"{node.deadline_misses} deadline miss(es), "
           f"{node.references_refused} reference(s) refused, "

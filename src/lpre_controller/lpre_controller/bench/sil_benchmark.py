@@ -30,7 +30,7 @@ from lpre_controller.bench.closed_loop import run_closed_loop
 from lpre_controller.bench.operating_points import NOMINAL_SETPOINT, RUN_END_S
 from lpre_controller.registry import build_controller
 
-__all__ = ["parse_plant_log", "process_cpu_s", "step_times", "one_graph_run", "in_process_run",
+__all__ = ["parse_plant_log", "parse_controller_log", "process_cpu_s", "step_times", "one_graph_run", "in_process_run",
            "sil_benchmark_rows"]
 
 STAMP = re.compile(r"^\[\w+\] \[(\d+\.\d+)\] \[lpre_plant\]: (.*)$")
@@ -58,6 +58,21 @@ def parse_plant_log(text: str) -> dict[str, float]:
             vals = [float(v) for v in re.findall(r"([\d.]+) s", msg)]
             out["integration_s"], out["publishing_s"], out["waiting_s"] = vals[:3]
     return out
+
+
+STEP_LINE = re.compile(r"closed-loop steps: \d+, wall median ([\d.]+) p99 ([\d.]+) ms, "
+                       r"CPU median ([\d.]+) p99 ([\d.]+) ms")
+
+
+def parse_controller_log(text: str) -> dict[str, float]:
+    """From the controller node's final lines (`controller_node.step_time_line`): the
+    median and p99 of its closed-loop steps' wall and CPU time [ms] (empty without)."""
+    m = STEP_LINE.search(text)
+    if m is None:
+        return {}
+    keys = ("node_step_wall_median_ms", "node_step_wall_p99_ms", "step_cpu_median_ms",
+            "step_cpu_p99_ms")
+    return dict(zip(keys, (float(v) for v in m.groups()), strict=True))
 
 
 def process_cpu_s(pid: int) -> float | None:
@@ -173,6 +188,9 @@ def one_graph_run(launcher: Sequence[str], controller: str, out: Path,
     steps = _recorded_step_times(out / "run.mcap")
     if steps is not None:
         info["step_median_ms"], info["step_p99_ms"] = steps
+    controller_log = out / "logs" / "controller.log"
+    if controller_log.exists():
+        info.update(parse_controller_log(controller_log.read_text()))
     for name, cpu in last.items():
         if name in at_ready:
             info[f"cpu_{name}_s"] = cpu - at_ready[name]
@@ -182,17 +200,30 @@ def one_graph_run(launcher: Sequence[str], controller: str, out: Path,
 def in_process_run(controller: str) -> dict[str, float]:
     """The same nominal run in process, the whole start-up from t = 0 towards the
     setpoint's u_r as the graph's: its wall time and total solve time [s] (``wall_s``,
-    ``solve_s``) and its closed-loop step time's median and p99 [ms]."""
+    ``solve_s``) and its closed-loop step time's median and p99 [ms], wall and CPU (this
+    thread's, as the node measures it)."""
     from lpre_plant.model.run_config import RunConfig
     from lpre_preproc.equilibrium import build_preprocessor
 
     ref = build_preprocessor().solve(NOMINAL_SETPOINT)
     config = RunConfig(t_start_s=0.0, start_sections=tuple(float(v) for v in ref.u_r))
-    run = run_closed_loop(build_controller(controller), ref.x_r, ref.u_r, config)
+    ctl = build_controller(controller)
+    step, cpu_ms = ctl.step, []
+
+    def timed_step(x: np.ndarray, t: float):  # noqa: ANN202 - the controller's own type
+        c0 = time.thread_time()
+        out = step(x, t)
+        cpu_ms.append(1e3 * (time.thread_time() - c0))
+        return out
+
+    ctl.step = timed_step  # type: ignore[method-assign]
+    run = run_closed_loop(ctl, ref.x_r, ref.u_r, config)
     solve_ms = [s.solve_time_ms for s in run.closed_loop_status]
     median, p99 = step_times(solve_ms)
+    cpu_median, cpu_p99 = step_times(cpu_ms)
     return {"wall_s": run.wall_s, "solve_s": float(np.sum(solve_ms)) / 1e3,
-            "step_median_ms": median, "step_p99_ms": p99}
+            "step_median_ms": median, "step_p99_ms": p99,
+            "step_cpu_median_ms": cpu_median, "step_cpu_p99_ms": cpu_p99}
 
 
 def _free_port() -> int:
@@ -247,10 +278,18 @@ def sil_benchmark_rows(launcher: Sequence[str], controller: str, repeat: int,
     if all("step_median_ms" in r for r in runs):
         rows.append(f"| controller step in the graph, median / p99 [ms] | "
                     f"{med('step_median_ms'):.3f} / {med('step_p99_ms'):.3f} |")
+    if all("step_cpu_median_ms" in r for r in runs):
+        rows.append(f"| its CPU time (the controller thread's), median / p99 [ms] | "
+                    f"{med('step_cpu_median_ms'):.3f} / {med('step_cpu_p99_ms'):.3f} |")
+
+    def ip_med(key: str) -> float:
+        return statistics.median(r[key] for r in ip_runs)
+
     rows += [
         f"| controller step in process, median / p99 [ms] | "
-        f"{statistics.median(r['step_median_ms'] for r in ip_runs):.3f} / "
-        f"{statistics.median(r['step_p99_ms'] for r in ip_runs):.3f} |",
+        f"{ip_med('step_median_ms'):.3f} / {ip_med('step_p99_ms'):.3f} |",
+        f"| its CPU time, median / p99 [ms] | "
+        f"{ip_med('step_cpu_median_ms'):.3f} / {ip_med('step_cpu_p99_ms'):.3f} |",
         f"| in-process run, same case [s] | {ip_wall:.3f} |",
         f"| graph / in-process wall ratio | {med('wall_s') / ip_wall:.1f} |",
         f"| each run: phase wall [s] | {spread([r['wall_s'] for r in runs])} |",
