@@ -30,8 +30,8 @@ from lpre_controller.bench.closed_loop import run_closed_loop
 from lpre_controller.bench.operating_points import NOMINAL_SETPOINT, RUN_END_S
 from lpre_controller.registry import build_controller
 
-__all__ = ["parse_plant_log", "parse_controller_log", "process_cpu_s", "step_times", "one_graph_run", "in_process_run",
-           "sil_benchmark_rows"]
+__all__ = ["parse_plant_log", "parse_controller_log", "process_cpu_s", "step_times",
+           "one_graph_run", "in_process_run", "sil_benchmark_rows"]
 
 STAMP = re.compile(r"^\[\w+\] \[(\d+\.\d+)\] \[lpre_plant\]: (.*)$")
 #: The node processes whose CPU in the phase is tabulated, in the table's order.
@@ -216,7 +216,7 @@ def in_process_run(controller: str) -> dict[str, float]:
         cpu_ms.append(1e3 * (time.thread_time() - c0))
         return out
 
-    ctl.step = timed_step  # type: ignore[method-assign]
+    ctl.step = timed_step
     run = run_closed_loop(ctl, ref.x_r, ref.u_r, config)
     solve_ms = [s.solve_time_ms for s in run.closed_loop_status]
     median, p99 = step_times(solve_ms)
