@@ -9,6 +9,8 @@ import argparse
 import json
 import os
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -559,3 +561,25 @@ def test_the_nodes_get_the_discovery_profile_and_the_watch_does_not(tmp_path, mo
     monkeypatch.setenv(sil_graph.FASTDDS_PROFILES_ENV, "/somewhere/own.xml")
     assert sil_graph._graph_environment(7, profile)[sil_graph.FASTDDS_PROFILES_ENV] \
         == "/somewhere/own.xml"  # a profile of the user's own is kept
+
+
+def test_the_nodes_get_one_blas_thread_unless_told_otherwise(monkeypatch):
+    """A process started with the nodes' environment runs numpy's OpenBLAS on one thread
+    (a second one spun on the other core after each product the controller made); a
+    count the user set is kept."""
+    from lpre_controller.bench import sil_graph
+
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    probe = ("import json, numpy, threadpoolctl; print(json.dumps(sorted({i['internal_api']: "
+             "i['num_threads'] for i in threadpoolctl.threadpool_info()}.items())))")
+
+    def threads(env: dict[str, str]) -> list:
+        out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True,
+                             text=True, timeout=60, check=True)
+        return json.loads(out.stdout)
+
+    assert threads(sil_graph._graph_environment(7)) == [["openblas", 1]]
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")
+    env = sil_graph._graph_environment(7)
+    assert env["OPENBLAS_NUM_THREADS"] == "2" and env["OMP_NUM_THREADS"] == "1"

@@ -30,6 +30,7 @@ __all__ = [
     "make_executor",
     "local_cluster",
     "single_thread_numerics",
+    "single_thread_environment",
 ]
 
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
@@ -59,6 +60,15 @@ def single_thread_numerics() -> None:
     else:
         threadpool_limits(1)
     _SINGLE_THREAD["done"] = True
+
+
+def single_thread_environment(env: Mapping[str, str]) -> dict[str, str]:
+    """`env` with one BLAS/OpenMP thread for the processes started with it: each
+    variable `single_thread_numerics` sets, unless `env` sets it already."""
+    out = dict(env)
+    for name in _THREAD_VARS:
+        out.setdefault(name, "1")
+    return out
 
 
 class RunExecutor(Protocol):

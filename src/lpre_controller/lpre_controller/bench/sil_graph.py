@@ -58,6 +58,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from lpre_controller.bench.executors import single_thread_environment
 from lpre_controller.bench.graph_processes import (
     MIDDLEWARE_ENV,
     ForeignCheck,
@@ -259,8 +260,18 @@ def _graph_environment(domain: int, profile: Path | None = None) -> dict[str, st
     """The nodes' environment: the run's domain, localhost discovery, Fast DDS and a
     fresh run key (RUN_KEY_ENV), the same for every node of this run only; `profile`
     (a file holding NODE_DISCOVERY_PROFILE) as their Fast DDS profile unless the
-    environment names one of its own already."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
+    environment names one of its own already; one BLAS thread per node unless the
+    environment says otherwise (`executors.single_thread_environment`).
+
+    Why one thread: a node's vectors and matrices are small, and OpenBLAS's second
+    thread, woken by a product above its threshold, waits for more work on the other
+    core, busy, before it sleeps: with two (this machine's default) the controller
+    process spent 0.35 to 0.39 s of CPU per 3 s run in threads besides its own, against
+    0.05 to 0.07 s with one (2026-12-18, two runs each), on two cores that the six
+    processes share. The in-process runs it is compared with use one thread too
+    (`single_thread_numerics`), so both sum in the same order."""
+    env = single_thread_environment(
+        dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1"))
     for k, v in MIDDLEWARE_ENV.items():
         if v is None:
             env.pop(k, None)
