@@ -200,9 +200,10 @@ def test_a_failed_process_is_reported_and_the_rest_are_stopped_by_pid(tmp_path):
         graph.wait_for_log("failing", "never", timeout_s=30.0)
 
     assert graph.first_failure() == ("failing", 3)
-    graph.stop_all(grace_s=2.0)
+    report = graph.stop_all(grace_s=2.0)
     assert all(p.poll() is not None for p in graph.procs.values())
     assert graph.procs["sleeper"].returncode != 0  # ended by the signal
+    assert report.forced == {} and report.seconds < 2.0  # SIGINT was enough
 
 
 @pytest.mark.slow
@@ -220,19 +221,25 @@ def test_a_node_hanging_after_its_final_line_is_killed_after_the_teardown_time(t
     graph.wait_for_log("done", "dropped 0", timeout_s=30.0)
     assert graph.said_last_line("done")
     t0 = time.monotonic()
-    graph.stop_all(grace_s=10.0)
+    report = graph.stop_all(grace_s=10.0)
     took = time.monotonic() - t0
     assert graph.procs["done"].returncode == -signal.SIGKILL
     assert TEARDOWN_S <= took < TEARDOWN_S + 1.0
+    # the launcher's line says how long the stop took and which node had to be killed
+    assert report.seconds == pytest.approx(took, abs=0.05)
+    assert report.forced == {"done": f"SIGKILL {TEARDOWN_S:g} s after its final line"}
+    assert report.describe().startswith("every node stopped in ")
+    assert report.describe().endswith(f"(done: SIGKILL {TEARDOWN_S:g} s after its final line)")
 
     graph = _graph(tmp_path / "second")
     graph.start("busy", ["-c", hang + "time.sleep(60)"], {})
     graph.wait_for_log("busy", "ready:", timeout_s=30.0)
     assert not graph.said_last_line("busy")
     t0 = time.monotonic()
-    graph.stop_all(grace_s=2.0)
+    report = graph.stop_all(grace_s=2.0)
     assert time.monotonic() - t0 >= 2.0 + 2.0  # SIGINT's grace, then SIGTERM's, then KILL
     assert graph.procs["busy"].returncode == -signal.SIGKILL
+    assert report.forced == {"busy": "SIGKILL"}  # the last signal it needed
 
 
 def test_a_process_that_ends_with_code_0_is_seen_as_ended(tmp_path):

@@ -45,6 +45,7 @@ from lpre_plant.graph.publishers import (
 )
 
 __all__ = ["DROP_LINE", "FOREIGN_CHECK_S", "ForeignCheck", "GraphProcesses", "GraphSession",
+           "StopReport",
            "LogWaitTimeout", "MIDDLEWARE_ENV", "PR_SET_PDEATHSIG", "TEARDOWN_S", "RunStopped",
            "STOP_SIGNALS", "StopSignals", "graph_session", "parent_death_preexec",
            "ros_domain", "signal_exit_code", "stop_with_parent"]
@@ -176,6 +177,22 @@ def ros_domain(env_value: str | None) -> Iterator[int]:
 
 
 @dataclass(frozen=True)
+class StopReport:
+    """How `GraphProcesses.stop_all` went: its wall time [s] and, by process, the signal
+    it took beyond SIGINT (none: it ended on SIGINT)."""
+
+    seconds: float
+    forced: dict[str, str]
+
+    def describe(self) -> str:
+        """One line: "every node stopped in 0.55 s", and any that had to be forced."""
+        text = f"every node stopped in {self.seconds:.2f} s"
+        if self.forced:
+            text += " (" + "; ".join(f"{n}: {how}" for n, how in self.forced.items()) + ")"
+        return text
+
+
+@dataclass(frozen=True)
 class GraphSession:
     """The run's ROS domain and the launcher's watch on it (`graph_session`)."""
 
@@ -301,16 +318,21 @@ class GraphProcesses:
         teardown)."""
         return self._last_drop_line(name) is not None
 
-    def stop_all(self, grace_s: float = 5.0, teardown_s: float = TEARDOWN_S) -> None:
-        """Stop every process by its group, all at once: SIGINT, then SIGTERM, then SIGKILL.
+    def stop_all(self, grace_s: float = 5.0, teardown_s: float = TEARDOWN_S) -> StopReport:
+        """Stop every process by its group, all at once: SIGINT, then SIGTERM, then SIGKILL;
+        how long it took and what each process needed beyond SIGINT (`StopReport`).
 
         A node that has printed its final line and is still there teardown_s later hangs
         in the middleware's teardown (seen once in CI: 7 s, until the SIGTERM): it gets
         SIGKILL then, which loses nothing of the run."""
+        t0 = time.monotonic()
+        forced: dict[str, str] = {}
         for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
             alive = {n: p for n, p in self.procs.items() if p.poll() is None}
-            for p in alive.values():
+            for n, p in alive.items():
                 self._signal(p, sig)
+                if sig != signal.SIGINT:  # the last signal it needed
+                    forced[n] = signal.Signals(sig).name
             deadline = time.monotonic() + wait
             last_line_at: dict[str, float] = {}
             while alive and time.monotonic() < deadline:
@@ -323,9 +345,11 @@ class GraphProcesses:
                             last_line_at[n] = now
                     elif now - last_line_at[n] > teardown_s:
                         self._signal(p, signal.SIGKILL)
+                        forced.setdefault(n, f"SIGKILL {teardown_s:g} s after its final line")
                 time.sleep(0.02)
             if all(p.poll() is not None for p in self.procs.values()):
-                return
+                break
+        return StopReport(time.monotonic() - t0, forced)
 
     def ended(self, exclude: tuple[str, ...] = ()) -> tuple[str, int] | None:
         """(name, exit code) of the first process, not in exclude, that has ended."""

@@ -465,7 +465,7 @@ def _run_graph(graph: GraphProcesses, run: SilRun, params: dict[str, Any], bag: 
                 _say(f"run complete, {time.monotonic() - t0:.1f} s wall from launch")
     finally:
         codes = {name: p.poll() for name, p in graph.procs.items()}
-        graph.stop_all()
+        _say(graph.stop_all().describe())
         shutil.rmtree(gate_dir, ignore_errors=True)
     return failure or _stop_failures(graph, codes)
 
