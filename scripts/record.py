@@ -26,7 +26,8 @@ from lpre_plant.recording.command_line import command_line, ros_invocation
 def parse_args(argv: Sequence[str]) -> argparse.Namespace:
     parser = arg_types.ArgumentParser(
         description=__doc__.splitlines()[0],
-        epilog="Topics: /clock and every /lpre/* vector topic by default.",
+        epilog="Topics: /clock and every /lpre/* vector topic by default, but "
+               "/lpre/valve_angles_period (a copy of /lpre/valve_angles).",
     )
     parser.add_argument("-o", "--output", help="the .mcap file to write")
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="topics to record")

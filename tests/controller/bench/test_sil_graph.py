@@ -242,6 +242,14 @@ def test_a_node_hanging_after_its_final_line_is_killed_after_the_teardown_time(t
     assert report.forced == {"busy": "SIGKILL"}  # the last signal it needed
 
 
+def test_a_stop_that_leaves_a_process_running_says_so():
+    from lpre_controller.bench.graph_processes import StopReport
+
+    assert StopReport(0.5, {}).describe() == "every node stopped in 0.50 s"
+    assert StopReport(9.1, {"plant": "SIGKILL"}, ("plant",)).describe() == (
+        "stopping took 9.10 s and left plant running after SIGKILL (plant: SIGKILL)")
+
+
 def test_a_process_that_ends_with_code_0_is_seen_as_ended(tmp_path):
     graph = _graph(tmp_path)
     graph.start("quits", ["-c", "pass"], {})

@@ -193,7 +193,10 @@ def test_actuator_follows_a_step_as_a_rate_limited_second_order_servo(
     from lpre_plant.model.run_config import servo_at_start
     from lpre_plant.model.servo import ServoParameters, ValveServo
 
-    act = ros_processes(["-m", "lpre_plant.actuator_node", *params(t_start_s=1.5)], ros_env)
+    # the driver listens to the period's message (the plant's) and to the ticks' (the
+    # recorder's, extra): the actuator starts once it has heard both
+    act = ros_processes(["-m", "lpre_plant.actuator_node",
+                         *params(t_start_s=1.5, extra_subscribers=1)], ros_env)
     drive = ros_processes([HELPERS / "graph_drive.py", "actuator", tmp_path / "a.json"], ros_env)
     assert wait_exit(drive, 90) == 0, drive.transcript() + act.transcript()
     recorded = json.loads((tmp_path / "a.json").read_text())

@@ -70,6 +70,26 @@ def test_read_vectors_refuses_missing_wrong_and_mislabelled_topics(tmp_path):
     assert loose.names == itf.SECTION_NAMES and len(loose) == 1
 
 
+def test_a_recorded_period_of_angles_is_read_with_its_runs_tick_count(tmp_path):
+    """/lpre/valve_angles_period is not recorded by default; recorded on request, a run
+    with 5 ticks a period (2 ms) reads back with its own names and the contract's checks,
+    and a message with another count among them is refused."""
+    five = itf.period_angle_names(5)
+    alpha = np.tile(0.3 * np.ones(5), 5)
+    path = tmp_path / "period.mcap"
+    with BagWriter(path) as writer:
+        writer.add_topic(itf.TOPIC_ANGLES_PERIOD, VECTOR_TYPE)
+        for k in range(3):
+            t = 1.5 + 0.01 * k
+            writer.write(itf.TOPIC_ANGLES_PERIOD, ns(t),
+                         serialize_message(itf.pack(t, alpha, five)))
+        writer.write(itf.TOPIC_ANGLES_PERIOD, ns(1.53), serialize_message(
+            itf.pack(1.53, np.tile(alpha[:5], 10), itf.period_angle_names(10))))
+    period = read_vectors(path)[itf.TOPIC_ANGLES_PERIOD]
+    assert period.names == five and period.data.shape == (3, 25)
+    assert dict(period.skipped) == {"refused": 1}
+
+
 def test_not_an_mcap_file_is_a_clear_error(tmp_path):
     path = tmp_path / "notes.mcap"
     path.write_text("not a recording")

@@ -178,15 +178,20 @@ def ros_domain(env_value: str | None) -> Iterator[int]:
 
 @dataclass(frozen=True)
 class StopReport:
-    """How `GraphProcesses.stop_all` went: its wall time [s] and, by process, the signal
-    it took beyond SIGINT (none: it ended on SIGINT)."""
+    """How `GraphProcesses.stop_all` went: its wall time [s], by process the signal it
+    took beyond SIGINT (none: it ended on SIGINT), and any still running after SIGKILL."""
 
     seconds: float
     forced: dict[str, str]
+    left: tuple[str, ...] = ()
 
     def describe(self) -> str:
         """One line: "every node stopped in 0.55 s", and any that had to be forced."""
-        text = f"every node stopped in {self.seconds:.2f} s"
+        if self.left:
+            text = (f"stopping took {self.seconds:.2f} s and left {', '.join(self.left)} "
+                    "running after SIGKILL")
+        else:
+            text = f"every node stopped in {self.seconds:.2f} s"
         if self.forced:
             text += " (" + "; ".join(f"{n}: {how}" for n, how in self.forced.items()) + ")"
         return text
@@ -327,6 +332,7 @@ class GraphProcesses:
         SIGKILL then, which loses nothing of the run."""
         t0 = time.monotonic()
         forced: dict[str, str] = {}
+        last_line_at: dict[str, float] = {}  # across the phases: the teardown time holds
         for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
             alive = {n: p for n, p in self.procs.items() if p.poll() is None}
             for n, p in alive.items():
@@ -334,7 +340,6 @@ class GraphProcesses:
                 if sig != signal.SIGINT:  # the last signal it needed
                     forced[n] = signal.Signals(sig).name
             deadline = time.monotonic() + wait
-            last_line_at: dict[str, float] = {}
             while alive and time.monotonic() < deadline:
                 now = time.monotonic()
                 for n, p in list(alive.items()):
@@ -345,11 +350,12 @@ class GraphProcesses:
                             last_line_at[n] = now
                     elif now - last_line_at[n] > teardown_s:
                         self._signal(p, signal.SIGKILL)
-                        forced.setdefault(n, f"SIGKILL {teardown_s:g} s after its final line")
+                        forced[n] = f"SIGKILL {teardown_s:g} s after its final line"
                 time.sleep(0.02)
             if all(p.poll() is not None for p in self.procs.values()):
                 break
-        return StopReport(time.monotonic() - t0, forced)
+        left = tuple(n for n, p in self.procs.items() if p.poll() is None)
+        return StopReport(time.monotonic() - t0, forced, left)
 
     def ended(self, exclude: tuple[str, ...] = ()) -> tuple[str, int] | None:
         """(name, exit code) of the first process, not in exclude, that has ended."""

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from lpre_controller.bench.closed_loop import run_closed_loop
+from lpre_controller.bench.executors import single_thread_numerics
 from lpre_controller.bench.operating_points import NOMINAL_SETPOINT, RUN_END_S
 from lpre_controller.registry import build_controller
 
@@ -200,20 +201,24 @@ def one_graph_run(launcher: Sequence[str], controller: str, out: Path,
 def in_process_run(controller: str) -> dict[str, float]:
     """The same nominal run in process, the whole start-up from t = 0 towards the
     setpoint's u_r as the graph's: its wall time and total solve time [s] (``wall_s``,
-    ``solve_s``) and its closed-loop step time's median and p99 [ms], wall and CPU (this
-    thread's, as the node measures it)."""
+    ``solve_s``) and its closed-loop step time's median and p99 [ms]: as the status
+    reports it, and the wall and this thread's CPU time around the whole step call (as
+    the controller node measures them). One BLAS thread, as the graph's nodes
+    (`single_thread_numerics`; sil_graph._graph_environment)."""
     from lpre_plant.model.run_config import RunConfig
     from lpre_preproc.equilibrium import build_preprocessor
 
     ref = build_preprocessor().solve(NOMINAL_SETPOINT)
+    single_thread_numerics()
     config = RunConfig(t_start_s=0.0, start_sections=tuple(float(v) for v in ref.u_r))
     ctl = build_controller(controller)
-    step, cpu_ms = ctl.step, []
+    step, cpu_ms, wall_ms = ctl.step, [], []
 
     def timed_step(x: np.ndarray, t: float):  # noqa: ANN202 - the controller's own type
-        c0 = time.thread_time()
+        c0, w0 = time.thread_time(), time.perf_counter()
         out = step(x, t)
         cpu_ms.append(1e3 * (time.thread_time() - c0))
+        wall_ms.append(1e3 * (time.perf_counter() - w0))
         return out
 
     ctl.step = timed_step
@@ -221,8 +226,10 @@ def in_process_run(controller: str) -> dict[str, float]:
     solve_ms = [s.solve_time_ms for s in run.closed_loop_status]
     median, p99 = step_times(solve_ms)
     cpu_median, cpu_p99 = step_times(cpu_ms)
+    wall_median, wall_p99 = step_times(wall_ms)
     return {"wall_s": run.wall_s, "solve_s": float(np.sum(solve_ms)) / 1e3,
             "step_median_ms": median, "step_p99_ms": p99,
+            "node_step_wall_median_ms": wall_median, "node_step_wall_p99_ms": wall_p99,
             "step_cpu_median_ms": cpu_median, "step_cpu_p99_ms": cpu_p99}
 
 
@@ -279,8 +286,10 @@ def sil_benchmark_rows(launcher: Sequence[str], controller: str, repeat: int,
         rows.append(f"| controller step in the graph, median / p99 [ms] | "
                     f"{med('step_median_ms'):.3f} / {med('step_p99_ms'):.3f} |")
     if all("step_cpu_median_ms" in r for r in runs):
-        rows.append(f"| its CPU time (the controller thread's), median / p99 [ms] | "
-                    f"{med('step_cpu_median_ms'):.3f} / {med('step_cpu_p99_ms'):.3f} |")
+        rows.append(f"| the whole step call, wall / CPU (the controller thread's), median / "
+                    f"p99 [ms] | {med('node_step_wall_median_ms'):.3f} / "
+                    f"{med('step_cpu_median_ms'):.3f}, {med('node_step_wall_p99_ms'):.3f} / "
+                    f"{med('step_cpu_p99_ms'):.3f} |")
 
     def ip_med(key: str) -> float:
         return statistics.median(r[key] for r in ip_runs)
@@ -288,8 +297,9 @@ def sil_benchmark_rows(launcher: Sequence[str], controller: str, repeat: int,
     rows += [
         f"| controller step in process, median / p99 [ms] | "
         f"{ip_med('step_median_ms'):.3f} / {ip_med('step_p99_ms'):.3f} |",
-        f"| its CPU time, median / p99 [ms] | "
-        f"{ip_med('step_cpu_median_ms'):.3f} / {ip_med('step_cpu_p99_ms'):.3f} |",
+        f"| the whole step call, wall / CPU, median / p99 [ms] | "
+        f"{ip_med('node_step_wall_median_ms'):.3f} / {ip_med('step_cpu_median_ms'):.3f}, "
+        f"{ip_med('node_step_wall_p99_ms'):.3f} / {ip_med('step_cpu_p99_ms'):.3f} |",
         f"| in-process run, same case [s] | {ip_wall:.3f} |",
         f"| graph / in-process wall ratio | {med('wall_s') / ip_wall:.1f} |",
         f"| each run: phase wall [s] | {spread([r['wall_s'] for r in runs])} |",

@@ -268,8 +268,8 @@ def _graph_environment(domain: int, profile: Path | None = None) -> dict[str, st
     core, busy, before it sleeps: with two (this machine's default) the controller
     process spent 0.35 to 0.39 s of CPU per 3 s run in threads besides its own, against
     0.05 to 0.07 s with one (2026-12-18, two runs each), on two cores that the six
-    processes share. The in-process runs it is compared with use one thread too
-    (`single_thread_numerics`), so both sum in the same order."""
+    processes share. scripts/bench_sil.py's in-process run, which the graph is measured
+    against, uses one thread too (`single_thread_numerics`)."""
     env = single_thread_environment(
         dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1"))
     for k, v in MIDDLEWARE_ENV.items():

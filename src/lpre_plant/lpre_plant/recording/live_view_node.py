@@ -17,7 +17,8 @@ Parameters (``-p name:=value``):
   unless ``allow_remote``;
 * ``port`` (int, default 8765; 0: any free port, said in the ``ready`` line);
 * ``allow_remote`` (bool, default false): allow a host that is not loopback;
-* ``topics`` (string array): what to serve, default /clock and every vector topic;
+* ``topics`` (string array): what to serve, default what the recorder records
+  (`contract.recorded_topics`: /clock and every vector topic but /lpre/valve_angles_period);
 * ``named`` (bool, default true): also ``TOPIC/named`` JSON channels with named fields;
 * ``mode`` (string, lockstep | realtime): the graph's run mode, checked as in every node.
 

@@ -378,9 +378,25 @@ def read_vectors(
     }
 
 
+def _period_names(entry: _TopicRows) -> tuple[str, ...] | None:
+    """The element names of a recorded /lpre/valve_angles_period when its most common
+    label is a control period's of some tick count (`contract.period_angle_names`: a run
+    with another tick than the default's names its own count), else None."""
+    labels = Counter(msg.layout.dim[0].label for _, msg in entry.messages if msg.layout.dim)
+    for label, _ in labels.most_common(1):
+        names = _names_from_label(label)
+        per = len(itf.ANGLE_NAMES)
+        if names and len(names) % per == 0 and names == itf.period_angle_names(
+                len(names) // per):
+            return names
+    return None
+
+
 def _expected_names(topic: str, entry: _TopicRows, check_contract: bool) -> tuple[str, ...]:
     contract = itf.VECTOR_TOPICS.get(topic)
     if check_contract and contract is not None:
+        if topic == itf.TOPIC_ANGLES_PERIOD and (names := _period_names(entry)):
+            return names
         if topic == itf.TOPIC_CONTROLLER_STATUS:
             for older in (LEGACY_STATUS_NAMES, PRE_PHASE_STATUS_NAMES):
                 if _mostly_labelled(entry, older):
@@ -408,9 +424,10 @@ def _series(topic: str, entry: _TopicRows, check_contract: bool,
     contract = itf.VECTOR_TOPICS.get(topic)
     # the nodes' admission, less the physical ranges: in a keyed file the owner's code
     # proves the values the owner published, which a reader keeps as recorded
-    admission = (Admission(topic, key, reader_stamps(topic), check_range=False)
-                 if check_contract and contract is not None and names == contract.names
-                 else None)
+    contract_names = contract is not None and (
+        names == contract.names or topic == itf.TOPIC_ANGLES_PERIOD and bool(names))
+    admission = (Admission(topic, key, reader_stamps(topic), check_range=False, names=names)
+                 if check_contract and contract_names else None)
     kept: list[tuple[int, float, np.ndarray]] = []
     for log_time, msg in entry.messages:  # arrival order: what the nodes saw
         if admission is not None:

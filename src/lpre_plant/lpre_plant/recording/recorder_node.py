@@ -23,7 +23,8 @@ record and the summary are written.
 Parameters (``--ros-args --params-file FILE`` or ``-p name:=value``):
 
 * ``output`` (string, required): the ``.mcap`` file to write;
-* ``topics`` (string array): what to record, default /clock and every vector topic;
+* ``topics`` (string array): what to record, default /clock and every vector topic but
+  /lpre/valve_angles_period (a copy of /lpre/valve_angles, `contract.recorded_topics`);
 * ``chunk_size`` (int, bytes, default 65536): chunk size of the MCAP writer;
 * ``flush_period_s`` (double, default 0.5): wall time between forced flushes, 0 = none;
 * ``history_depth`` (int, default 1000): keep-last depth of the subscriptions;
