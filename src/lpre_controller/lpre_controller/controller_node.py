@@ -47,6 +47,7 @@ from lpre_controller.errors import ControllerError
 from lpre_controller.estimation import parse_estimator
 from lpre_controller.registry import ControllerKind, build_controller, load_tuning, settings_class
 from lpre_controller.sequencer import StartSequencer
+from lpre_controller.step_timing import StepTimer, step_time_line
 from lpre_plant.errors import ParameterError
 from lpre_plant.graph import contract as itf
 from lpre_plant.graph.admission import NonDecreasing, TickSequence
@@ -140,11 +141,9 @@ class ControllerNode(Node):
         self.extra = declare_extra_subscribers(self)
         self.deadline_misses = 0
         self.steps = 0
-        # each closed-loop step's CPU time [ms] (this thread's, time.thread_time): set
-        # against the wall time the status reports, it tells a slow step from one that
-        # was not running (the final lines, `step_time_line`)
-        self.step_cpu_ms: list[float] = []
-        self.step_wall_ms: list[float] = []
+        # each closed-loop step call's wall and CPU time: a slow step told from one that
+        # was not running (the final lines, `step_timing.step_time_line`)
+        self.timed_step = StepTimer(self.controller.step)
         self.next_instant = 0  # realtime: index of the next control instant
 
     def _now(self) -> float | None:
@@ -292,11 +291,7 @@ class ControllerNode(Node):
             self.get_logger().info(f"t = {t:.3f} s: hand-over from the start sequence to "
                                    f"the {self.kind} controller")
         try:
-            c0, w0 = time.thread_time(), time.perf_counter()
-            out = self.controller.step(x, t)
-            self.step_cpu_ms.append(1e3 * (time.thread_time() - c0))
-            self.step_wall_ms.append(1e3 * (time.perf_counter() - w0))
-            return out
+            return self.timed_step(x, t)
         except ControllerError as err:
             self.get_logger().error(f"t = {t:.3f} s: controller failed ({err}); holding")
             return self.u_prev, None
@@ -311,19 +306,8 @@ def _serve(node: ControllerNode) -> None:
         node.get_logger().info("the plant has left the graph (no /clock publisher)")
 
 
-def step_time_line(wall_ms: list[float], cpu_ms: list[float]) -> str:
-    """The final line on the closed-loop steps' times: wall (as the status reports it,
-    plus the node's call) and this thread's CPU time, median and 99th percentile [ms]."""
-    if not wall_ms:
-        return "[lpre_controller] closed-loop steps: none"
-    w, c = np.asarray(wall_ms), np.asarray(cpu_ms)
-    return (f"[lpre_controller] closed-loop steps: {w.size}, wall median {np.median(w):.3f} "
-            f"p99 {np.percentile(w, 99):.3f} ms, CPU median {np.median(c):.3f} "
-            f"p99 {np.percentile(c, 99):.3f} ms")
-
-
 def _report(node: ControllerNode) -> None:
-    print(step_time_line(node.step_wall_ms, node.step_cpu_ms), flush=True)
+    print(step_time_line(node.timed_step.wall_ms, node.timed_step.cpu_ms), flush=True)
     print(f"[lpre_controller] stopping after {node.steps} steps: "
           f"{node.deadline_misses} deadline miss(es), "
           f"{node.references_refused} reference(s) refused, "

@@ -45,6 +45,7 @@ from lpre_controller.bench.operating_points import OPERATING_POINTS, RUN_END_S, 
 from lpre_controller.mpc.robust_mpc import build_mpc
 from lpre_controller.registry import build_controller, load_tuning
 from lpre_controller.settings import MPCSettings, SolverPath
+from lpre_controller.step_timing import StepTimer
 from lpre_plant.model.nlss import build_fs
 from lpre_plant.model.run_config import RunConfig
 
@@ -273,22 +274,13 @@ def step_gap_times_ms(kind: str, setpoint: Sequence[float] = OPERATING_POINTS["n
     x_r, u_r = reference_for(setpoint)
     controller = build_controller("mpc", load_tuning("mpc"))
     sweep = np.zeros(SWEEP_BYTES // 8) if kind == "cache sweep" else None
-    cpu_ms: list[float] = []
-    step = controller.step
-
-    def timed_step(x: np.ndarray, t: float) -> Any:
-        c0 = time.thread_time()
-        out = step(x, t)
-        cpu_ms.append(1e3 * (time.thread_time() - c0))
-        return out
-
-    controller.step = timed_step
+    timed = controller.step = StepTimer(controller.step)
     run = run_closed_loop(controller, x_r, u_r, RunConfig(start_sections=tuple(u_r)),
                           before_step=_gap(kind, sweep))
     assert run.closed is not None  # run_closed_loop marks the closed-loop steps
     wall = np.array([s.solve_time_ms for s, closed in zip(run.status, run.closed,
                                                           strict=True) if closed])
-    return wall, np.array(cpu_ms)
+    return wall, np.array(timed.cpu_ms)
 
 
 def step_gap_rows(repeat: int) -> Iterator[str]:

@@ -30,6 +30,7 @@ from lpre_controller.bench.closed_loop import run_closed_loop
 from lpre_controller.bench.executors import single_thread_numerics
 from lpre_controller.bench.operating_points import NOMINAL_SETPOINT, RUN_END_S
 from lpre_controller.registry import build_controller
+from lpre_controller.step_timing import StepTimer, parse_step_line
 
 __all__ = ["parse_plant_log", "parse_controller_log", "process_cpu_s", "step_times",
            "one_graph_run", "in_process_run", "sil_benchmark_rows"]
@@ -61,19 +62,9 @@ def parse_plant_log(text: str) -> dict[str, float]:
     return out
 
 
-STEP_LINE = re.compile(r"closed-loop steps: \d+, wall median ([\d.]+) p99 ([\d.]+) ms, "
-                       r"CPU median ([\d.]+) p99 ([\d.]+) ms")
-
-
-def parse_controller_log(text: str) -> dict[str, float]:
-    """From the controller node's final lines (`controller_node.step_time_line`): the
-    median and p99 of its closed-loop steps' wall and CPU time [ms] (empty without)."""
-    m = STEP_LINE.search(text)
-    if m is None:
-        return {}
-    keys = ("node_step_wall_median_ms", "node_step_wall_p99_ms", "step_cpu_median_ms",
-            "step_cpu_p99_ms")
-    return dict(zip(keys, (float(v) for v in m.groups()), strict=True))
+#: The controller node's final line on its step times, read back (keys as
+#: `in_process_run` names them).
+parse_controller_log = parse_step_line
 
 
 def process_cpu_s(pid: int) -> float | None:
@@ -212,21 +203,12 @@ def in_process_run(controller: str) -> dict[str, float]:
     single_thread_numerics()
     config = RunConfig(t_start_s=0.0, start_sections=tuple(float(v) for v in ref.u_r))
     ctl = build_controller(controller)
-    step, cpu_ms, wall_ms = ctl.step, [], []
-
-    def timed_step(x: np.ndarray, t: float):  # noqa: ANN202 - the controller's own type
-        c0, w0 = time.thread_time(), time.perf_counter()
-        out = step(x, t)
-        cpu_ms.append(1e3 * (time.thread_time() - c0))
-        wall_ms.append(1e3 * (time.perf_counter() - w0))
-        return out
-
-    ctl.step = timed_step
+    timed = ctl.step = StepTimer(ctl.step)
     run = run_closed_loop(ctl, ref.x_r, ref.u_r, config)
     solve_ms = [s.solve_time_ms for s in run.closed_loop_status]
     median, p99 = step_times(solve_ms)
-    cpu_median, cpu_p99 = step_times(cpu_ms)
-    wall_median, wall_p99 = step_times(wall_ms)
+    cpu_median, cpu_p99 = step_times(timed.cpu_ms)
+    wall_median, wall_p99 = step_times(timed.wall_ms)
     return {"wall_s": run.wall_s, "solve_s": float(np.sum(solve_ms)) / 1e3,
             "step_median_ms": median, "step_p99_ms": p99,
             "node_step_wall_median_ms": wall_median, "node_step_wall_p99_ms": wall_p99,

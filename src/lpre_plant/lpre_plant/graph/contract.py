@@ -318,6 +318,7 @@ VECTOR_TOPICS: Mapping[str, VectorTopic] = _registry(
     ]
 )
 
+
 def recorded_topics() -> tuple[str, ...]:
     """/clock and the vector topics a recording holds, in contract order."""
     return (TOPIC_CLOCK, *(t for t, entry in VECTOR_TOPICS.items() if entry.recorded))

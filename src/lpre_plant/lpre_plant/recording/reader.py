@@ -378,11 +378,16 @@ def read_vectors(
     }
 
 
+def _labels(entry: _TopicRows) -> Counter[str]:
+    """How many of a topic's recorded messages carry each first-dim label."""
+    return Counter(msg.layout.dim[0].label for _, msg in entry.messages if msg.layout.dim)
+
+
 def _period_names(entry: _TopicRows) -> tuple[str, ...] | None:
     """The element names of a recorded /lpre/valve_angles_period when its most common
     label is a control period's of some tick count (`contract.period_angle_names`: a run
     with another tick than the default's names its own count), else None."""
-    labels = Counter(msg.layout.dim[0].label for _, msg in entry.messages if msg.layout.dim)
+    labels = _labels(entry)
     for label, _ in labels.most_common(1):
         names = _names_from_label(label)
         per = len(itf.ANGLE_NAMES)
@@ -402,7 +407,7 @@ def _expected_names(topic: str, entry: _TopicRows, check_contract: bool) -> tupl
                 if _mostly_labelled(entry, older):
                     return older
         return contract.names
-    labels = Counter(msg.layout.dim[0].label for _, msg in entry.messages if msg.layout.dim)
+    labels = _labels(entry)
     for label, _ in labels.most_common():
         names = _names_from_label(label)
         if names:
@@ -413,7 +418,7 @@ def _expected_names(topic: str, entry: _TopicRows, check_contract: bool) -> tupl
 def _mostly_labelled(entry: _TopicRows, names: tuple[str, ...]) -> bool:
     """A status topic recorded by an older controller: most messages carry the label of
     these (older) names."""
-    labels = Counter(msg.layout.dim[0].label for _, msg in entry.messages if msg.layout.dim)
+    labels = _labels(entry)
     top = labels.most_common(1)
     return bool(top) and top[0][0] == itf.label_for(names)
 
